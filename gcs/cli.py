@@ -1,0 +1,123 @@
+"""The ``tandem`` command line: thin argument parsing over functions tests call directly."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+from collections.abc import Sequence
+
+from gcs.config import ConfigError, load_config
+
+EXIT_CONFIG = 2
+
+
+def _add_config(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", type=pathlib.Path, default=None, help="config TOML (default: config/default.toml)")
+
+
+def _fmt(v: object) -> str:
+    return f"{v:.4f}" if isinstance(v, float) else str(v)
+
+
+def metrics_table(metrics: dict) -> str:
+    """Human-readable table of a metrics object, the paper's bounds beside the figures."""
+    bounds = {
+        ("ugv", "lateral_max_m"): 0.1,
+        ("ugv", "longitudinal_max_m"): 0.1,
+        ("uav", "x_max_m"): 0.08,
+        ("uav", "y_max_m"): 0.09,
+        ("uav", "z_max_m"): 0.1,
+        ("uav", "yaw_max_deg"): 10.0,
+        ("uav", "roll_max_deg"): 5.0,
+        ("uav", "pitch_max_deg"): 5.0,
+    }
+    lines = [f"{'metric':<28}{'value':>10}  {'paper':>8}"]
+    for group in ("ugv", "uav"):
+        for k, v in metrics[group].items():
+            b = bounds.get((group, k))
+            lines.append(f"{group + '.' + k:<28}{_fmt(v):>10}  {('<= ' + str(b)) if b else '':>8}")
+    lines.append(f"{'completed':<28}{str(metrics['completed']):>10}")
+    lines.append(f"{'sim_time_s':<28}{_fmt(metrics['sim_time_s']):>10}")
+    lines.append(f"{'realtime_factor':<28}{_fmt(metrics['realtime_factor']):>10}")
+    lines.append(f"{'failsafes':<28}{len(metrics['failsafes']):>10}")
+    return "\n".join(lines)
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from gcs.simulate import simulate
+
+    cfg = load_config(args.config)
+    res = simulate(cfg, seed=args.seed, out_dir=args.out)
+    if args.json:
+        from gcs.recorder import dumps
+
+        print(dumps(res.metrics))
+    else:
+        print(metrics_table(res.metrics))
+        if args.out:
+            print(f"run folder: {args.out}")
+    return 0 if res.completed else 1
+
+
+def cmd_gains(args: argparse.Namespace) -> int:
+    from gcs.control.fuzzy import InfeasibleDesign, gains_document
+    from gcs.simulate import design_for
+
+    cfg = load_config(args.config)
+    try:
+        design = design_for(cfg)
+    except InfeasibleDesign as exc:
+        if args.json:
+            print(json.dumps({"schema": "tandem.gains.v1", "feasible": False, "theorem": cfg.uav.attitude.theorem,
+                              "condition": exc.condition, "status": exc.status, "error": str(exc)}))
+        else:
+            print(f"infeasible: {exc}", file=sys.stderr)
+        return 1
+    doc = gains_document(design)
+    if args.json:
+        print(json.dumps(doc))
+        return 0
+    print(f"theorem {doc['theorem']}  solver {doc['solver']}  solve {doc['solve_s'] * 1000:.0f} ms")
+    print(f"min LMI margin {doc['min_lmi_margin']:.3e}   lambda_min(Q) {doc['lambda_min_Q']:.4f}")
+    print(f"disk centre -{doc['disk']['q']:g}, radius {doc['disk']['r']:g}; max pole distance {doc['max_pole_distance']:.3f}")
+    for i, (k, poles) in enumerate(zip(doc["gains"], doc["vertex_poles"]), start=1):
+        print(f"K_{i} =")
+        for row in k:
+            print("   [" + " ".join(f"{v:9.4f}" for v in row) + " ]")
+        q = doc["disk"]["q"]
+        pole_txt = ", ".join(f"{re:.2f}{im:+.2f}j (|s+q|={abs(complex(re, im) + q):.2f})" for re, im in poles)
+        print(f"  poles: {pole_txt}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="tandem", description="Ground station for cooperative UAV-UGV teams")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("simulate", help="run the scenario in one process on a simulated clock")
+    _add_config(p)
+    p.add_argument("--seed", type=int, default=None, help="random seed (default: sim.seed of the config)")
+    p.add_argument("--json", action="store_true", help="print the tandem.metrics.v1 object and nothing else")
+    p.add_argument("--out", type=pathlib.Path, default=None, help="write the run folder here")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("gains", help="synthesise the fuzzy attitude gains (LMIs, eq. 17-20) and print them")
+    _add_config(p)
+    p.add_argument("--json", action="store_true", help="print the tandem.gains.v1 object")
+    p.set_defaults(func=cmd_gains)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ConfigError as exc:
+        print(f"tandem: config error: {exc}", file=sys.stderr)
+        return EXIT_CONFIG
+
+
+if __name__ == "__main__":
+    sys.exit(main())

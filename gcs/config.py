@@ -1,0 +1,320 @@
+"""Typed, frozen configuration loaded from TOML (``config/default.toml`` is the reference).
+
+Every key is declared here with its unit in the name and its valid range. Decoding is
+strict: an unknown key, a missing key, a wrong type or an out-of-range value is a
+:class:`ConfigError` naming the file, the key and the reason, raised before anything
+starts. msgspec does the type and range checks (and reports the key path); the
+cross-field checks live in ``__post_init__`` of the struct that owns the fields.
+"""
+
+from __future__ import annotations
+
+import copy
+import pathlib
+import re
+import tomllib
+from collections.abc import Mapping
+from typing import Annotated, Any, Literal
+
+import msgspec
+
+DEFAULT_CONFIG_PATH = pathlib.Path(__file__).resolve().parent.parent / "config" / "default.toml"
+
+Pos = Annotated[float, msgspec.Meta(gt=0)]
+NonNeg = Annotated[float, msgspec.Meta(ge=0)]
+Prob = Annotated[float, msgspec.Meta(ge=0, le=1)]
+Vec2 = Annotated[tuple[float, float], msgspec.Meta()]
+Vec3 = Annotated[tuple[float, float, float], msgspec.Meta()]
+PosVec3 = tuple[Pos, Pos, Pos]
+NonNegVec3 = tuple[NonNeg, NonNeg, NonNeg]
+Name = Annotated[str, msgspec.Meta(pattern=r"^[a-z][a-z0-9_]{0,31}$")]
+
+
+class ConfigError(Exception):
+    """A configuration file that cannot be used: names the file, the key and the reason."""
+
+    def __init__(self, path: str | pathlib.Path, key: str, reason: str) -> None:
+        self.path = str(path)
+        self.key = key
+        self.reason = reason
+        super().__init__(f"{self.path}: {key or '<file>'}: {reason}")
+
+
+class _S(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    pass
+
+
+class Deployment(_S):
+    name: Name
+    """Zenoh key prefix: tandem/<name>/..."""
+
+
+class Rates(_S):
+    gcs_hz: Annotated[float, msgspec.Meta(ge=10, le=1000)]
+    attitude_hz: Annotated[float, msgspec.Meta(ge=100, le=2000)]
+    physics_hz: Annotated[float, msgspec.Meta(ge=200, le=5000)]
+    ugv_hz: Annotated[float, msgspec.Meta(ge=20, le=1000)]
+
+    def __post_init__(self) -> None:
+        if self.physics_hz < self.attitude_hz:
+            raise ValueError("physics_hz must be >= attitude_hz (the plant steps at least as often as its controller)")
+        for name in ("attitude_hz", "gcs_hz", "ugv_hz"):
+            ratio = self.physics_hz / getattr(self, name)
+            if abs(ratio - round(ratio)) > 1e-9:
+                raise ValueError(f"physics_hz must be a whole multiple of {name} (the simulation steps in whole physics steps)")
+
+
+class Trajectory(_S):
+    waypoints_m: list[Vec2]
+    speed_max_mps: Annotated[float, msgspec.Meta(gt=0, le=3)]
+    accel_max_mps2: Annotated[float, msgspec.Meta(gt=0, le=5)]
+    lateral_accel_max_mps2: Annotated[float, msgspec.Meta(gt=0, le=5)]
+    spacing_m: Annotated[float, msgspec.Meta(gt=0, le=0.2)]
+
+    def __post_init__(self) -> None:
+        if len(self.waypoints_m) < 2:
+            raise ValueError("waypoints_m needs at least 2 points")
+
+
+class Pursuit(_S):
+    lookahead_gain_s: NonNeg
+    lookahead_min_m: Pos
+    lookahead_max_m: Pos
+
+    def __post_init__(self) -> None:
+        if self.lookahead_max_m < self.lookahead_min_m:
+            raise ValueError("lookahead_max_m must be >= lookahead_min_m")
+
+
+class SpeedControl(_S):
+    kf: NonNeg
+    kp: NonNeg
+    ki: NonNeg
+    along_track_gain_per_s: NonNeg
+    along_track_max_mps: NonNeg
+
+
+class Ugv(_S):
+    name: Name
+    start_m: Vec2
+    """Rear-axle start position (the trajectory's first waypoint is where it should be)."""
+    wheelbase_m: Pos
+    steer_limit_rad: Annotated[float, msgspec.Meta(gt=0, le=1.2)]
+    steer_rate_limit_radps: Pos
+    steer_time_constant_s: Pos
+    speed_max_mps: Pos
+    drive_time_constant_s: Pos
+    drive_gain: Annotated[float, msgspec.Meta(gt=0.2, le=2)]
+    rolling_friction_mps2: NonNeg
+    accel_max_mps2: Pos
+    command_valid_for_ms: Annotated[int, msgspec.Meta(ge=20, le=5000)]
+    pursuit: Pursuit
+    speed: SpeedControl
+
+
+class Airframe(_S):
+    """Quadrotor parameters (QDrone-sized; sources and estimates in default.toml)."""
+
+    mass_kg: Pos
+    inertia_kgm2: PosVec3
+    arm_length_m: Pos
+    thrust_coeff_N_per_radps2: Pos
+    torque_coeff_m: Pos
+    rotor_inertia_kgm2: NonNeg
+    motor_time_constant_s: Pos
+    motor_speed_min_radps: NonNeg
+    motor_speed_max_radps: Pos
+    drag_coeff_Ns_per_m: NonNegVec3
+
+    def __post_init__(self) -> None:
+        if self.motor_speed_max_radps <= self.motor_speed_min_radps:
+            raise ValueError("motor_speed_max_radps must exceed motor_speed_min_radps")
+        max_thrust = 4.0 * self.thrust_coeff_N_per_radps2 * self.motor_speed_max_radps**2
+        if max_thrust <= 1.2 * self.mass_kg * 9.81:
+            raise ValueError(
+                f"max thrust {max_thrust:.2f} N is under 1.2 x weight ({1.2 * self.mass_kg * 9.81:.2f} N): cannot hover with margin"
+            )
+
+
+class AttitudeDesign(_S):
+    """T-S fuzzy PDC design (eq. 6-20)."""
+
+    theorem: Literal[2, 3, 4]
+    rate_bounds_radps: PosVec3
+    disk_q: Pos
+    disk_r: Pos
+    gain_bound: Pos
+    lmi_margin: Pos
+
+    def __post_init__(self) -> None:
+        if self.disk_q <= self.disk_r:
+            raise ValueError("disk_q must exceed disk_r: the pole disk must lie in the left half plane")
+
+
+class PositionControl(_S):
+    """Outer-loop position PID (section 3.1) and its limits."""
+
+    kp_xy_per_s2: NonNeg
+    ki_xy_per_s3: NonNeg
+    kd_xy_per_s: NonNeg
+    kp_z_per_s2: NonNeg
+    ki_z_per_s3: NonNeg
+    kd_z_per_s: NonNeg
+    integral_limit_mps2: NonNeg
+    accel_max_xy_mps2: Pos
+    accel_max_z_mps2: Pos
+    tilt_max_rad: Annotated[float, msgspec.Meta(gt=0, le=1.0)]
+    hover_thrust: Annotated[float, msgspec.Meta(gt=0.05, lt=0.95)]
+    """Normalised collective thrust that hovers (PX4's MPC_THR_HOVER)."""
+
+
+class Uav(_S):
+    airframe: Airframe
+    attitude: AttitudeDesign
+    position: PositionControl
+    takeoff_speed_mps: Pos
+    land_speed_mps: Pos
+
+
+class Follower(_S):
+    name: Name
+    mode: Literal["eq5", "offset"]
+    """eq5: distance L from the leader along the leader->follower line (eq. 5);
+    offset: a fixed offset in the leader's body frame."""
+    distance_m: NonNeg
+    offset_m: Vec2
+    height_m: Annotated[float, msgspec.Meta(gt=0.2, le=10)]
+    start_m: Vec2
+    """Where the UAV stands before take-off (beside the UGV)."""
+
+
+class Team(_S):
+    followers: list[Follower]
+
+    def __post_init__(self) -> None:
+        if not self.followers:
+            raise ValueError("followers: at least one UAV follower is needed")
+        names = [f.name for f in self.followers]
+        if len(set(names)) != len(names):
+            raise ValueError(f"followers: names must be unique, got {names}")
+
+
+class Mission(_S):
+    hover_s: NonNeg
+    """Hover time above the start before joining the formation."""
+    join_s: Pos
+    """Time to blend from the hover point into the formation reference."""
+    settle_s: NonNeg
+    """Time held in formation before the UGV starts."""
+    stop_hold_s: NonNeg
+    """Hover after the UGV stops, before landing."""
+    timeout_s: Pos
+
+
+class Estimation(_S):
+    position_gain: Annotated[float, msgspec.Meta(gt=0, le=1)]
+    """alpha of the alpha-beta filter per mocap sample."""
+    velocity_gain: Annotated[float, msgspec.Meta(gt=0, le=1)]
+    """beta of the alpha-beta filter per mocap sample."""
+    gate_m: Pos
+    """Innovations larger than this are outliers and dropped."""
+    stale_after_s: Pos
+
+
+class Mocap(_S):
+    rate_hz: Annotated[float, msgspec.Meta(ge=10, le=1000)]
+    position_noise_m: NonNeg
+    attitude_noise_rad: NonNeg
+    latency_s: NonNeg
+    jitter_s: NonNeg
+    dropout_probability: Prob
+    outlier_probability: Prob
+    outlier_m: NonNeg
+
+
+class Wind(_S):
+    mean_mps: Vec3
+    gust_std_mps: NonNegVec3
+    gust_time_constant_s: Pos
+
+
+class Sim(_S):
+    seed: int
+    plant_mass_scale: Annotated[float, msgspec.Meta(ge=0.5, le=2)]
+    """Plant mass / design mass: the model mismatch the robust design must absorb."""
+    plant_inertia_scale: Annotated[float, msgspec.Meta(ge=0.5, le=2)]
+    imu_rate_noise_radps: NonNeg
+    imu_attitude_noise_rad: NonNeg
+
+
+class Config(_S):
+    deployment: Deployment
+    rates: Rates
+    trajectory: Trajectory
+    ugv: Ugv
+    uav: Uav
+    team: Team
+    mission: Mission
+    estimation: Estimation
+    mocap: Mocap
+    wind: Wind
+    sim: Sim
+
+
+_PATH_RE = re.compile(r"^(?P<reason>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.S)
+
+
+def _split_validation_error(message: str) -> tuple[str, str]:
+    m = _PATH_RE.match(message)
+    assert m is not None
+    reason = m.group("reason")
+    key = (m.group("path") or "").lstrip(".")
+    # msgspec names the struct, not the field, for unknown/missing fields: add the name.
+    field = re.search(r"(?:unknown|missing required) field `([^`]+)`", reason)
+    if field:
+        key = f"{key}.{field.group(1)}" if key else field.group(1)
+    return key, reason
+
+
+def _merge(base: dict[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(base)
+    for k, v in overrides.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), dict):
+            out[k] = _merge(out[k], v)
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
+def load_config(
+    path: str | pathlib.Path | None = None, *, overrides: Mapping[str, Any] | None = None
+) -> Config:
+    """Load and validate a config file; ``overrides`` (nested dict) is merged in first.
+
+    Raises :class:`ConfigError` naming the file, the key and the reason.
+    """
+    p = pathlib.Path(path) if path is not None else DEFAULT_CONFIG_PATH
+    try:
+        raw = tomllib.loads(p.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(p, "", "file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(p, "", f"cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(p, "", f"invalid TOML: {exc}") from None
+    if overrides:
+        raw = _merge(raw, overrides)
+    return config_from_dict(raw, source=p)
+
+
+def config_from_dict(raw: Mapping[str, Any], *, source: str | pathlib.Path = "<dict>") -> Config:
+    try:
+        return msgspec.convert(raw, Config, strict=True)
+    except msgspec.ValidationError as exc:
+        key, reason = _split_validation_error(str(exc))
+        raise ConfigError(source, key, reason) from None
+
+
+def config_to_dict(cfg: Config) -> dict[str, Any]:
+    """Plain nested dict of a config (for run folders and overrides)."""
+    return msgspec.to_builtins(cfg)

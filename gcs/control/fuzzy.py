@@ -1,0 +1,544 @@
+"""T-S fuzzy attitude model, LMI gain synthesis and PDC attitude law (Li & Zhu 2022, sec. 3.1).
+
+Three pieces, in the paper's order:
+
+- :class:`TSFuzzyModel` -- the Takagi-Sugeno model of the attitude subsystem (eq. 6-12):
+  8 linear vertex systems ``x_dot = A_i x + B_i u`` blended by the memberships ``h_i`` of
+  the body rates.
+- :func:`synthesize` -- PDC gains ``K_i = Y_i Q^-1`` from the LMIs of Theorem 2 (eq. 17,
+  quadratic stability), Theorem 3 (eq. 19, poles in a disk) or Theorem 4 (eq. 20, both),
+  solved with cvxpy + Clarabel and then verified with numpy independently of the solver.
+- :class:`FuzzyAttitudeController` -- the PDC law ``u = sum_j h_j K_j x`` (eq. 13) on the
+  attitude error, fast enough for a 500 Hz loop in a faster-than-real-time simulation.
+
+Pure core: no sockets, threads, files or clocks (``time.perf_counter`` only measures how
+long a synthesis took). Rule indices are 0-based everywhere, including error messages.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+__all__ = [
+    "FuzzyAttitudeController",
+    "FuzzyDesign",
+    "InfeasibleDesign",
+    "TSFuzzyModel",
+    "Verification",
+    "gains_document",
+    "synthesize",
+    "verify_design",
+]
+
+N_STATES = 6
+N_INPUTS = 3
+N_PREMISES = 3
+N_RULES = 2**N_PREMISES
+
+_EQ_OF_THEOREM = {2: "17", 3: "19", 4: "20"}
+
+
+def _three_positive(name: str, values: Sequence[float]) -> tuple[float, float, float]:
+    if len(values) != 3:
+        raise ValueError(f"{name} needs 3 values, got {len(values)}")
+    out = tuple(float(v) for v in values)
+    if not all(math.isfinite(v) and v > 0.0 for v in out):
+        raise ValueError(f"{name} must be finite and > 0, got {out}")
+    return out  # type: ignore[return-value]
+
+
+@dataclasses.dataclass(frozen=True)
+class TSFuzzyModel:
+    """T-S fuzzy model of the quadrotor attitude subsystem (Li & Zhu 2022, eq. 6-12).
+
+    State ``x = [phi, theta, psi, p, q, r]`` (rad, rad/s), input
+    ``u = [tau_roll, tau_pitch, tau_yaw]`` (N m). Like the paper (small-angle manoeuvre,
+    no gyroscopic moment) the body rates stand in for the Euler rates. The premise
+    variables are the body rates, ``mu_1 = p, mu_2 = q, mu_3 = r`` (eq. 8), each in the
+    symmetric range ``[-b_i, +b_i]`` (eq. 9), giving 2**3 = 8 rules.
+
+    Rule ``i`` (0-based) takes ``mu_k`` at its Max if bit ``k-1`` of ``i`` is set, else at
+    its Min: this is the paper's ``mu_1i`` row and its products ``h_1 .. h_8`` with
+    ``M^1 = (Max - mu)/(Max - Min)`` (1 at Min) and ``M^2 = (mu - Min)/(Max - Min)``.
+
+    The nonlinear terms of eq. 6 are factored as
+
+    - ``phi_ddot   = ((Jy - Jz)/Jx * q) * r``  -> ``A_i[3, 5]``,
+    - ``theta_ddot = ((Jz - Jx)/Jy * p) * r``  -> ``A_i[4, 5]``,
+    - ``psi_ddot   = ((Jx - Jy)/Jz * p) * q``  -> ``A_i[5, 4]``,
+
+    and ``B = [0; diag(1/Jx, 1/Jy, 1/Jz)]`` for every rule.
+
+    Typos of the paper corrected here:
+
+    - eq. 10's text makes rule 1 all-Max, but ``h_1 = M^1 M^1 M^1`` is 1 at all-Min; we
+      follow the ``h`` products (rule 0 is all-Min, rule 7 all-Max).
+    - the ``mu_2i`` row has 7 entries; the pattern of the ``h`` products
+      (Min, Min, Max, Max, Min, Min, Max, Max) is meant.
+    - ``A_i4``'s last row puts ``(Jx - Jy)/Jz * mu_1`` in the ``p`` column, which would give
+      ``psi_ddot = a p**2``; eq. 6 has ``a p q``, so the coefficient goes in the ``q`` column.
+
+    With this factorisation ``mu_3 = r`` does not enter any ``A_i`` (rules ``i`` and
+    ``i ^ 4`` share their vertex system); the 8 rules are kept as in the paper.
+    """
+
+    inertia_kgm2: tuple[float, float, float]
+    """Principal moments of inertia (Jx, Jy, Jz), kg m^2."""
+    rate_bounds_radps: tuple[float, float, float]
+    """Premise bounds b_i: p, q, r are assumed in [-b_i, +b_i], rad/s (eq. 9)."""
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "inertia_kgm2", _three_positive("inertia_kgm2", self.inertia_kgm2))
+        object.__setattr__(
+            self, "rate_bounds_radps", _three_positive("rate_bounds_radps", self.rate_bounds_radps)
+        )
+
+    @classmethod
+    def from_inertia(
+        cls,
+        *,
+        inertia_kgm2: tuple[float, float, float],
+        rate_bounds_radps: tuple[float, float, float],
+    ) -> TSFuzzyModel:
+        """Model for inertia (Jx, Jy, Jz) kg m^2 and symmetric rate bounds (b_p, b_q, b_r) rad/s."""
+        return cls(inertia_kgm2=tuple(inertia_kgm2), rate_bounds_radps=tuple(rate_bounds_radps))
+
+    def rule_premises(self, rule: int) -> tuple[float, float, float]:
+        """The premise corner (p, q, r) of a rule (0-based), per the bit encoding above."""
+        if not 0 <= rule < N_RULES:
+            raise ValueError(f"rule must be in 0..{N_RULES - 1}, got {rule}")
+        return tuple(  # type: ignore[return-value]
+            b if (rule >> k) & 1 else -b for k, b in enumerate(self.rate_bounds_radps)
+        )
+
+    def vertices(self) -> tuple[np.ndarray, np.ndarray]:
+        """Vertex systems (A: (8, 6, 6), B: (8, 6, 3)) of eq. 11-12."""
+        jx, jy, jz = self.inertia_kgm2
+        a_mat = np.zeros((N_RULES, N_STATES, N_STATES))
+        a_mat[:, 0:3, 3:6] = np.eye(3)
+        for i in range(N_RULES):
+            p, q, _r = self.rule_premises(i)
+            a_mat[i, 3, 5] = (jy - jz) / jx * q
+            a_mat[i, 4, 5] = (jz - jx) / jy * p
+            a_mat[i, 5, 4] = (jx - jy) / jz * p
+        b_one = np.zeros((N_STATES, N_INPUTS))
+        b_one[3:6, :] = np.diag([1.0 / jx, 1.0 / jy, 1.0 / jz])
+        return a_mat, np.broadcast_to(b_one, (N_RULES, N_STATES, N_INPUTS)).copy()
+
+    def memberships(self, p: float, q: float, r: float) -> np.ndarray:
+        """Rule weights h_0..h_7 (eq. 12) at body rates (p, q, r) rad/s.
+
+        Each premise is clipped into its bounds first, so the weights are always a convex
+        combination (all >= 0, sum 1) -- outside the bounds the nearest face is used.
+        """
+        m_max = []
+        for mu, b in zip((p, q, r), self.rate_bounds_radps):
+            m_max.append(min(max((float(mu) + b) / (2.0 * b), 0.0), 1.0))  # M^2
+        h = np.ones(N_RULES)
+        for i in range(N_RULES):
+            for k in range(N_PREMISES):
+                h[i] *= m_max[k] if (i >> k) & 1 else 1.0 - m_max[k]
+        return h
+
+
+class InfeasibleDesign(Exception):
+    """No verified gain set: the solver failed or its answer did not pass verification.
+
+    ``condition`` names what failed (e.g. ``"Theorem 4 (eq. 20)"`` or
+    ``"LMI eq. 19 vertex 3"``); ``status`` is the solver's status, or
+    ``"verification_failed"`` when the solver's answer did not check out.
+    """
+
+    def __init__(self, message: str, *, condition: str, status: str) -> None:
+        super().__init__(message)
+        self.condition = condition
+        self.status = status
+
+
+@dataclasses.dataclass(frozen=True)
+class Verification:
+    """What :func:`verify_design` measured on a candidate (Q, K_i)."""
+
+    min_lmi_margin: float
+    """min over the theorem's LMIs of -(max eigenvalue)."""
+    lambda_min_Q: float
+    vertex_poles: np.ndarray
+    """(8, 6) complex closed-loop poles of A_i + B_i K_i, sorted by real part."""
+    max_pole_distance: float
+    """max over vertices and poles of |s + disk_q|."""
+    lmis_checked: int
+    """How many LMI matrices were evaluated (Theorem 4: 8 + 28 + 8 = 44)."""
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class FuzzyDesign:
+    """A verified PDC gain set (eq. 13) with the numbers that certify it."""
+
+    model: TSFuzzyModel
+    theorem: int
+    gains: np.ndarray
+    """(8, 3, 6) K_i, torque N m per unit of state error; u = sum h_i K_i x."""
+    Q: np.ndarray
+    """(6, 6) common Lyapunov matrix (Q = P^-1), normalised Q >= I."""
+    solver: str
+    status: str
+    solve_s: float
+    """Wall time of the whole synthesize() call, cvxpy compile included, s."""
+    min_lmi_margin: float
+    lambda_min_Q: float
+    disk_q: float
+    disk_r: float
+    gain_bound: float
+    vertex_poles: np.ndarray
+    """(8, 6) complex closed-loop poles of A_i + B_i K_i."""
+    max_pole_distance: float
+    """max over vertices and poles of |s + disk_q|; < disk_r for Theorems 3 and 4."""
+
+
+def _lmi_blocks(
+    a_mat: np.ndarray, b_mat: np.ndarray, q_mat: np.ndarray, y_mat: np.ndarray, *, theorem: int,
+    disk_q: float, disk_r: float,
+) -> list[tuple[str, np.ndarray]]:
+    """Every LMI matrix of the theorem at a numeric (Q, Y_i), each labelled for messages."""
+    n = a_mat.shape[0]
+    s = [a_mat[i] @ q_mat + b_mat[i] @ y_mat[i] for i in range(n)]
+    out: list[tuple[str, np.ndarray]] = []
+    if theorem in (2, 4):
+        for i in range(n):
+            out.append((f"LMI eq. 17 vertex {i}", s[i] + s[i].T))
+        for i, j in itertools.combinations(range(n), 2):
+            g = a_mat[i] @ q_mat + b_mat[i] @ y_mat[j] + a_mat[j] @ q_mat + b_mat[j] @ y_mat[i]
+            out.append((f"LMI eq. 17 pair ({i}, {j})", g + g.T))
+    if theorem in (3, 4):
+        for i in range(n):
+            off = disk_q * q_mat + s[i]
+            out.append(
+                (f"LMI eq. 19 vertex {i}", np.block([[-disk_r * q_mat, off.T], [off, -disk_r * q_mat]]))
+            )
+    return out
+
+
+def verify_design(
+    model: TSFuzzyModel,
+    *,
+    theorem: int,
+    Q: np.ndarray,
+    gains: np.ndarray,
+    disk_q: float,
+    disk_r: float,
+    gain_bound: float,
+    margin: float,
+) -> Verification:
+    """Check a candidate (Q, K_i) against the theorem with numpy alone; raise if it fails.
+
+    With ``Y_i = K_i Q``: every LMI of the theorem (eq. 17 vertices and pairs i<j, eq. 19
+    vertices, or both for eq. 20) must have max eigenvalue <= -margin/2; lambda_min(Q) > 0;
+    ``||Y_i||_2 <= gain_bound`` (to solver tolerance); and every vertex closed loop
+    ``A_i + B_i K_i`` must have its poles strictly inside the disk ``|s + q| < r``
+    (Theorems 3, 4) or in the open left half plane (Theorem 2).
+
+    With one B for all rules (as in this model) each eq. 17 pair LMI is the sum of two
+    vertex LMIs, so it cannot fail alone; it is checked all the same, as the theorem
+    states it. Raises :class:`InfeasibleDesign` naming the first condition that fails.
+    """
+    q_mat = 0.5 * (np.asarray(Q, dtype=float) + np.asarray(Q, dtype=float).T)
+    k_mat = np.asarray(gains, dtype=float)
+    if q_mat.shape != (N_STATES, N_STATES) or k_mat.shape != (N_RULES, N_INPUTS, N_STATES):
+        raise ValueError(f"Q must be (6, 6) and gains (8, 3, 6), got {q_mat.shape}, {k_mat.shape}")
+
+    def fail(condition: str, detail: str) -> InfeasibleDesign:
+        return InfeasibleDesign(
+            f"verification: {condition} {detail}", condition=condition, status="verification_failed"
+        )
+
+    if not (np.all(np.isfinite(q_mat)) and np.all(np.isfinite(k_mat))):
+        raise fail("finite solution", "Q or gains contain NaN/inf")
+    lambda_min_q = float(np.linalg.eigvalsh(q_mat)[0])
+    if not lambda_min_q > 0.0:
+        raise fail("lambda_min(Q)", f"{lambda_min_q:+.3g} <= 0")
+
+    a_mat, b_mat = model.vertices()
+    y_mat = k_mat @ q_mat
+    min_margin = math.inf
+    blocks = _lmi_blocks(a_mat, b_mat, q_mat, y_mat, theorem=theorem, disk_q=disk_q, disk_r=disk_r)
+    for label, lmi in blocks:
+        top = float(np.linalg.eigvalsh(0.5 * (lmi + lmi.T))[-1])
+        if top > -0.5 * margin:
+            raise fail(label, f"max eigenvalue {top:+.3g} > -margin/2 ({-0.5 * margin:.3g})")
+        min_margin = min(min_margin, -top)
+
+    # Q >= I makes ||K_i|| <= ||Y_i|| <= kappa; a relative slack covers solver tolerance.
+    for i in range(N_RULES):
+        y_norm = float(np.linalg.norm(y_mat[i], 2))
+        if y_norm > gain_bound * (1.0 + 1e-6) + 1e-9:
+            raise fail(f"gain bound vertex {i}", f"||Y_i|| {y_norm:.6g} > {gain_bound:g}")
+
+    poles = np.empty((N_RULES, N_STATES), dtype=complex)
+    for i in range(N_RULES):
+        eig = np.linalg.eigvals(a_mat[i] + b_mat[i] @ k_mat[i])
+        poles[i] = eig[np.lexsort((eig.imag, eig.real))]
+        if theorem == 2:
+            worst = float(np.max(eig.real))
+            if not worst < 0.0:
+                raise fail(f"closed-loop poles vertex {i}", f"max real part {worst:+.3g} >= 0")
+        else:
+            dist = float(np.max(np.abs(eig + disk_q)))
+            if not dist < disk_r:
+                raise fail(f"closed-loop poles vertex {i}", f"|s + q| = {dist:.6g} >= r = {disk_r:g}")
+    return Verification(
+        min_lmi_margin=float(min_margin),
+        lambda_min_Q=lambda_min_q,
+        vertex_poles=poles,
+        max_pole_distance=float(np.max(np.abs(poles + disk_q))),
+        lmis_checked=len(blocks),
+    )
+
+
+def _rule_classes(a_mat: np.ndarray, b_mat: np.ndarray) -> list[int]:
+    """Representative rule of each rule's class of identical vertex systems (A_i, B_i)."""
+    rep: list[int] = []
+    for i in range(a_mat.shape[0]):
+        for k in sorted(set(rep)):
+            if np.array_equal(a_mat[i], a_mat[k]) and np.array_equal(b_mat[i], b_mat[k]):
+                rep.append(k)
+                break
+        else:
+            rep.append(i)
+    return rep
+
+
+def synthesize(
+    model: TSFuzzyModel,
+    *,
+    theorem: int = 4,
+    disk_q: float,
+    disk_r: float,
+    gain_bound: float,
+    margin: float = 1e-3,
+    solver: str = "CLARABEL",
+) -> FuzzyDesign:
+    """PDC gains K_i = Y_i Q^-1 from Theorem 2 (eq. 17), 3 (eq. 19) or 4 (eq. 20).
+
+    Strictness is imposed as ``LMI <= -margin I``. The LMIs are homogeneous in (Q, Y_i),
+    so ``Q >= I`` fixes the scale; ``[[kappa I, Y_i], [Y_i^T, kappa I]] >= 0`` with
+    ``kappa <= gain_bound`` bounds the gains (``||K_i|| <= ||Y_i|| <= kappa`` since Q >= I),
+    and kappa is minimised: the smallest gains that meet the design. The disk is
+    centred at (-disk_q, 0) with radius disk_r (eq. 18); Theorem 2 does not use it but the
+    poles are still reported against it.
+
+    Rules with identical vertex systems (here ``i`` and ``i ^ 4``, since ``r`` does not
+    enter A) get one shared Y: the problem is invariant under swapping such rules and
+    convex, so averaging any solution over the swap is again a solution with the same
+    kappa -- nothing is lost, and the solve is about half as large. The shared-Y cross
+    terms within a class equal twice a vertex LMI and are dropped. The result is then
+    checked against the full 8-rule LMI set by :func:`verify_design`.
+
+    Any solver status other than "optimal" (including "optimal_inaccurate") and any
+    failed verification raises :class:`InfeasibleDesign`; bad arguments raise ValueError.
+    """
+    # Deferred so that importing the controller (e.g. in the simulated autopilot) does not
+    # pay for cvxpy; the clock starts after it, as importing a library is not a solve.
+    import cvxpy as cp
+
+    t_start = time.perf_counter()
+    if theorem not in _EQ_OF_THEOREM:
+        raise ValueError(f"theorem must be 2, 3 or 4, got {theorem!r}")
+    disk_q, disk_r, gain_bound, margin = (float(v) for v in (disk_q, disk_r, gain_bound, margin))
+    if not (math.isfinite(disk_r) and disk_r > 0.0):
+        raise ValueError(f"disk_r must be finite and > 0, got {disk_r}")
+    if not (math.isfinite(disk_q) and disk_q > disk_r):
+        raise ValueError(
+            f"disk_q must exceed disk_r so the disk lies in the left half plane, got q={disk_q}, r={disk_r}"
+        )
+    if not (math.isfinite(gain_bound) and gain_bound > 0.0):
+        raise ValueError(f"gain_bound must be finite and > 0, got {gain_bound}")
+    if not (math.isfinite(margin) and margin > 0.0):
+        raise ValueError(f"margin must be finite and > 0, got {margin}")
+
+    a_all, b_all = model.vertices()
+    rep = _rule_classes(a_all, b_all)
+    classes = sorted(set(rep))
+    a_c, b_c = a_all[classes], b_all[classes]
+    n = len(classes)
+
+    q_var = cp.Variable((N_STATES, N_STATES), symmetric=True)
+    y_var = [cp.Variable((N_INPUTS, N_STATES)) for _ in range(n)]
+    kappa = cp.Variable()
+    eye6, eye3 = np.eye(N_STATES), np.eye(N_INPUTS)
+    s = [a_c[i] @ q_var + b_c[i] @ y_var[i] for i in range(n)]
+    cons = [q_var >> eye6, kappa <= gain_bound]
+    if theorem in (2, 4):
+        cons += [s[i] + s[i].T << -margin * eye6 for i in range(n)]
+        for i, j in itertools.combinations(range(n), 2):
+            g = a_c[i] @ q_var + b_c[i] @ y_var[j] + a_c[j] @ q_var + b_c[j] @ y_var[i]
+            cons.append(g + g.T << -margin * eye6)
+    if theorem in (3, 4):
+        for i in range(n):
+            off = disk_q * q_var + s[i]
+            cons.append(
+                cp.bmat([[-disk_r * q_var, off.T], [off, -disk_r * q_var]])
+                << -margin * np.eye(2 * N_STATES)
+            )
+    for i in range(n):
+        cons.append(cp.bmat([[kappa * eye3, y_var[i]], [y_var[i].T, kappa * eye6]]) >> 0)
+    problem = cp.Problem(cp.Minimize(kappa), cons)
+
+    eq = _EQ_OF_THEOREM[theorem]
+    setting = f"disk q={disk_q:g}, r={disk_r:g}, gain bound {gain_bound:g}"
+    # Chordal decomposition only splits these small dense cones into more cones: off, the
+    # same answer comes ~40 % sooner.
+    options = {"chordal_decomposition_enable": False} if solver.upper() == "CLARABEL" else {}
+    try:
+        problem.solve(solver=solver, **options)
+        status = str(problem.status)
+    except (cp.error.SolverError, ValueError, ArithmeticError) as exc:
+        # Clarabel ends a clearly infeasible design (e.g. a disk far beyond the gain bound)
+        # with NumericalError more often than with a certificate; cvxpy raises for that.
+        raise InfeasibleDesign(
+            f"Theorem {theorem} (eq. {eq}): solver status 'solver_error' for {setting} "
+            f"({solver} stopped with neither a solution nor an infeasibility certificate)",
+            condition=f"Theorem {theorem} (eq. {eq})",
+            status="solver_error",
+        ) from exc
+    if status != cp.OPTIMAL or q_var.value is None or any(y.value is None for y in y_var):
+        raise InfeasibleDesign(
+            f"Theorem {theorem} (eq. {eq}): solver status '{status}' for {setting}",
+            condition=f"Theorem {theorem} (eq. {eq})",
+            status=status,
+        )
+
+    q_val = 0.5 * (q_var.value + q_var.value.T)
+    k_class = [np.linalg.solve(q_val, y.value.T).T for y in y_var]  # Y Q^-1, Q symmetric
+    gains = np.stack([k_class[classes.index(rep[i])] for i in range(N_RULES)])
+    check = verify_design(
+        model, theorem=theorem, Q=q_val, gains=gains, disk_q=disk_q, disk_r=disk_r,
+        gain_bound=gain_bound, margin=margin,
+    )
+    for arr in (gains, q_val, check.vertex_poles):
+        arr.setflags(write=False)
+    return FuzzyDesign(
+        model=model,
+        theorem=theorem,
+        gains=gains,
+        Q=q_val,
+        solver=solver,
+        status=status,
+        solve_s=time.perf_counter() - t_start,
+        min_lmi_margin=check.min_lmi_margin,
+        lambda_min_Q=check.lambda_min_Q,
+        disk_q=disk_q,
+        disk_r=disk_r,
+        gain_bound=gain_bound,
+        vertex_poles=check.vertex_poles,
+        max_pole_distance=check.max_pole_distance,
+    )
+
+
+def gains_document(design: FuzzyDesign) -> dict:
+    """The design as a ``tandem.gains.v1`` JSON object (plain Python types only)."""
+    return {
+        "schema": "tandem.gains.v1",
+        "feasible": True,
+        "theorem": int(design.theorem),
+        "solver": str(design.solver),
+        "solve_s": float(design.solve_s),
+        "min_lmi_margin": float(design.min_lmi_margin),
+        "lambda_min_Q": float(design.lambda_min_Q),
+        "disk": {"q": float(design.disk_q), "r": float(design.disk_r)},
+        "max_pole_distance": float(design.max_pole_distance),
+        "gains": [[[float(v) for v in row] for row in k] for k in design.gains],
+        "vertex_poles": [[[float(s.real), float(s.imag)] for s in vp] for vp in design.vertex_poles],
+    }
+
+
+_PI = math.pi
+_TAU = 2.0 * math.pi
+
+
+class FuzzyAttitudeController:
+    """PDC attitude law u = sum_j h_j(p, q, r) K_j x (Li & Zhu 2022, eq. 13).
+
+    The error state is ``x = [roll - roll_d, pitch - pitch_d, wrap(yaw - yaw_d), p, q,
+    r - yaw_rate_ref]`` with the yaw error wrapped to (-pi, pi]; the gains make
+    ``A_i + B_i K_i`` stable, so u = K x (no minus sign).
+
+    Because the h_j are multilinear in ``m_k = M_k^2`` (eq. 12), the blended gain is
+    ``K(m) = sum_c (prod_{k in c} m_k) D_c`` over the 8 subsets c of the premises, with
+    ``D_c`` the Moebius differences of the corner gains. Coefficients that are exactly
+    zero (e.g. every c containing r when K_i = K_{i^4}, as synthesize() produces) are
+    dropped, and the rest are held as flat float tuples: plain float arithmetic over a
+    3x6 gain beats numpy's per-call overhead by a wide margin.
+    """
+
+    def __init__(self, design: FuzzyDesign) -> None:
+        gains = np.asarray(design.gains, dtype=float)
+        if gains.shape != (N_RULES, N_INPUTS, N_STATES) or not np.all(np.isfinite(gains)):
+            raise ValueError(f"design gains must be finite (8, 3, 6), got shape {gains.shape}")
+        self.design = design
+        # In-place Moebius transform, one premise at a time: where K does not depend on a
+        # premise the differences are of identical numbers, so the zeros are exact.
+        diff = gains.copy()
+        for k in range(N_PREMISES):
+            for c in range(N_RULES):
+                if c >> k & 1:
+                    diff[c] = diff[c] - diff[c ^ (1 << k)]
+        self._terms = tuple(
+            (c, tuple(float(v) for v in diff[c].ravel()))
+            for c in range(N_RULES)
+            if np.any(diff[c] != 0.0)
+        )
+        self._half_inv_b = tuple(0.5 / b for b in design.model.rate_bounds_radps)
+
+    def update(
+        self,
+        rpy_rad: tuple[float, float, float],
+        rates_radps: tuple[float, float, float],
+        rpy_ref_rad: tuple[float, float, float],
+        yaw_rate_ref_radps: float = 0.0,
+    ) -> tuple[float, float, float]:
+        """Torques (tau_roll, tau_pitch, tau_yaw) N m for attitude (rad), body rates (rad/s)
+        and reference attitude (rad) / yaw rate (rad/s).
+
+        Any non-finite input gives (0.0, 0.0, 0.0): a NaN torque would poison the mixer
+        and the integrator downstream, whereas zero torque leaves the mixer holding
+        collective thrust only, and the caller counts these events. (Finite inputs so
+        large that their sum overflows are treated the same way.)
+        """
+        roll, pitch, yaw = rpy_rad
+        p, q, r = rates_radps
+        roll_d, pitch_d, yaw_d = rpy_ref_rad
+        if not math.isfinite(roll + pitch + yaw + p + q + r + roll_d + pitch_d + yaw_d + yaw_rate_ref_radps):
+            return (0.0, 0.0, 0.0)
+        e0 = roll - roll_d
+        e1 = pitch - pitch_d
+        e2 = yaw - yaw_d
+        if e2 > _PI or e2 <= -_PI:
+            e2 -= _TAU * math.floor((e2 + _PI) / _TAU)  # now in [-pi, pi)
+            if e2 <= -_PI:
+                e2 += _TAU
+        e5 = r - yaw_rate_ref_radps
+
+        hp, hq, hr = self._half_inv_b
+        m1 = 0.5 + p * hp
+        m1 = 0.0 if m1 < 0.0 else (1.0 if m1 > 1.0 else m1)
+        m2 = 0.5 + q * hq
+        m2 = 0.0 if m2 < 0.0 else (1.0 if m2 > 1.0 else m2)
+        m3 = 0.5 + r * hr
+        m3 = 0.0 if m3 < 0.0 else (1.0 if m3 > 1.0 else m3)
+        m12 = m1 * m2
+        weight = (1.0, m1, m2, m12, m3, m1 * m3, m2 * m3, m12 * m3)
+
+        u0 = u1 = u2 = 0.0
+        for c, d in self._terms:
+            (k0, k1, k2, k3, k4, k5, k6, k7, k8, k9, k10, k11, k12, k13, k14, k15, k16, k17) = d
+            w = weight[c]
+            u0 += w * (k0 * e0 + k1 * e1 + k2 * e2 + k3 * p + k4 * q + k5 * e5)
+            u1 += w * (k6 * e0 + k7 * e1 + k8 * e2 + k9 * p + k10 * q + k11 * e5)
+            u2 += w * (k12 * e0 + k13 * e1 + k14 * e2 + k15 * p + k16 * q + k17 * e5)
+        return (u0, u1, u2)

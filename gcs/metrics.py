@@ -1,0 +1,150 @@
+"""Tracking errors over the cooperative phase and the ``tandem.metrics.v1`` object.
+
+Definitions (ARCHITECTURE.md, as the paper's Figs. 9-11 measure them):
+
+- UGV lateral: signed cross-track distance of the rear-axle point to the planned path.
+- UGV longitudinal: arc length of the time-parameterised reference minus the arc length
+  of the closest path point.
+- UAV x, y: UAV position minus the formation reference x_RF (eq. 5) in world x and y,
+  computed from the same source as the positions (truth in simulation).
+- UAV z: height minus the commanded height; yaw: wrapped UAV yaw minus UGV heading;
+  roll, pitch: absolute angles.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gcs.control.formation import FormationParams, formation_reference
+from gcs.control.trajectory import Path
+from gcs.frames import wrap_pi
+
+SCHEMA = "tandem.metrics.v1"
+
+
+@dataclass(slots=True)
+class Series:
+    """Time series for the report; one row per GCS cycle of the cooperative phase."""
+
+    t_s: list[float] = field(default_factory=list)
+    ugv_xy: list[tuple[float, float]] = field(default_factory=list)
+    ugv_lateral_m: list[float] = field(default_factory=list)
+    ugv_longitudinal_m: list[float] = field(default_factory=list)
+    ugv_yaw_rad: list[float] = field(default_factory=list)
+    uav: dict[str, dict[str, list]] = field(default_factory=dict)
+
+
+class MetricsAccumulator:
+    """Call :meth:`add` once per GCS cycle during the cooperative phase."""
+
+    def __init__(self, path: Path, followers: dict[str, FormationParams], *, source: str = "truth") -> None:
+        self.path = path
+        self.followers = followers
+        self.source = source
+        self.series = Series()
+        for name in followers:
+            self.series.uav[name] = {k: [] for k in ("xyz", "ref_xy", "ex", "ey", "ez", "eyaw", "yaw", "roll", "pitch")}
+        self._s_hint: float | None = None
+        self._dirs: dict[str, tuple[float, float] | None] = {n: None for n in followers}
+
+    def add(
+        self,
+        t_s: float,
+        *,
+        ugv_xy_m: tuple[float, float],
+        ugv_yaw_rad: float,
+        ugv_velocity_mps: tuple[float, float],
+        ugv_yaw_rate_radps: float,
+        s_ref_m: float,
+        uavs: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]],
+    ) -> None:
+        """``uavs``: name -> (position m, (roll, pitch, yaw) rad)."""
+        proj = self.path.project(ugv_xy_m[0], ugv_xy_m[1], s_hint_m=self._s_hint)
+        self._s_hint = proj.s_m
+        s = self.series
+        s.t_s.append(t_s)
+        s.ugv_xy.append(ugv_xy_m)
+        s.ugv_lateral_m.append(proj.lateral_m)
+        s.ugv_longitudinal_m.append(s_ref_m - proj.s_m)
+        s.ugv_yaw_rad.append(ugv_yaw_rad)
+        for name, (pos, rpy) in uavs.items():
+            fr = formation_reference(
+                self.followers[name],
+                leader_xy_m=ugv_xy_m,
+                leader_yaw_rad=ugv_yaw_rad,
+                leader_velocity_mps=ugv_velocity_mps,
+                leader_yaw_rate_radps=ugv_yaw_rate_radps,
+                follower_xy_m=(pos[0], pos[1]),
+                previous_direction=self._dirs[name],
+            )
+            self._dirs[name] = fr.direction
+            u = s.uav[name]
+            u["xyz"].append(pos)
+            u["ref_xy"].append((fr.x_m, fr.y_m))
+            u["ex"].append(pos[0] - fr.x_m)
+            u["ey"].append(pos[1] - fr.y_m)
+            u["ez"].append(pos[2] - fr.z_m)
+            u["eyaw"].append(wrap_pi(rpy[2] - ugv_yaw_rad))
+            u["yaw"].append(rpy[2])
+            u["roll"].append(rpy[0])
+            u["pitch"].append(rpy[1])
+
+    def summary(self) -> dict:
+        """The ``ugv`` and ``uav`` parts of the metrics object (worst follower in ``uav``;
+        each follower under ``followers``)."""
+        s = self.series
+
+        def mx(v: list[float]) -> float:
+            return float(np.max(np.abs(v))) if v else math.nan
+
+        def rms(v: list[float]) -> float:
+            return float(np.sqrt(np.mean(np.square(v)))) if v else math.nan
+
+        ugv = {
+            "lateral_max_m": mx(s.ugv_lateral_m),
+            "lateral_rms_m": rms(s.ugv_lateral_m),
+            "longitudinal_max_m": mx(s.ugv_longitudinal_m),
+            "longitudinal_rms_m": rms(s.ugv_longitudinal_m),
+        }
+        per: dict[str, dict] = {}
+        for name, u in s.uav.items():
+            exy = np.hypot(u["ex"], u["ey"]) if u["ex"] else []
+            per[name] = {
+                "x_max_m": mx(u["ex"]),
+                "y_max_m": mx(u["ey"]),
+                "z_max_m": mx(u["ez"]),
+                "xy_rms_m": rms(list(exy)),
+                "yaw_max_deg": math.degrees(mx(u["eyaw"])),
+                "roll_max_deg": math.degrees(mx(u["roll"])),
+                "pitch_max_deg": math.degrees(mx(u["pitch"])),
+            }
+        keys = ("x_max_m", "y_max_m", "z_max_m", "xy_rms_m", "yaw_max_deg", "roll_max_deg", "pitch_max_deg")
+        worst = {k: max((p[k] for p in per.values()), default=math.nan) for k in keys}
+        return {"ugv": ugv, "uav": worst, "followers": per}
+
+
+def metrics_document(
+    acc: MetricsAccumulator,
+    *,
+    completed: bool,
+    sim_time_s: float,
+    wall_time_s: float,
+    failsafes: list[dict],
+) -> dict:
+    """The run's ``tandem.metrics.v1`` object (ARCHITECTURE.md)."""
+    summ = acc.summary()
+    return {
+        "schema": SCHEMA,
+        "completed": bool(completed),
+        "source": acc.source,
+        "sim_time_s": round(sim_time_s, 6),
+        "wall_time_s": round(wall_time_s, 6),
+        "realtime_factor": round(sim_time_s / wall_time_s, 3) if wall_time_s > 0 else 0.0,
+        "ugv": summ["ugv"],
+        "uav": summ["uav"],
+        "followers": summ["followers"],
+        "failsafes": list(failsafes),
+    }

@@ -1,0 +1,315 @@
+"""``tandem simulate``: the whole team in one process, on a simulated clock.
+
+The same :class:`~gcs.station.Station` that the distributed GCS runs is driven here by
+the vehicle models of ``vehicles_sim`` at the rates and delays of the real stack: the
+quadrotor's RK4 at ``physics_hz``, the onboard fuzzy attitude loop at ``attitude_hz``,
+the GCS at ``gcs_hz``, mocap frames at their rate arriving after their latency. Nothing
+here reads the wall clock except to report the real-time factor, so a seed gives the
+same metrics every time.
+"""
+
+from __future__ import annotations
+
+import functools
+import heapq
+import math
+import pathlib
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from gcs.config import Airframe, AttitudeDesign, Config
+from gcs.control.formation import FormationParams
+from gcs.control.fuzzy import FuzzyAttitudeController, FuzzyDesign, TSFuzzyModel, synthesize
+from gcs.frames import quat_from_euler
+from gcs.metrics import MetricsAccumulator, metrics_document
+from gcs.mission import Phase
+from gcs.station import Station, UavStatus, UgvStatus
+from vehicles_sim.flight_controller import FlightController
+from vehicles_sim.models.bicycle import Bicycle, BicycleParams
+from vehicles_sim.models.mocap import MocapModel, MocapParams, MocapSample
+from vehicles_sim.models.quadrotor import Quadrotor, QuadrotorParams
+from vehicles_sim.models.wind import WindModel, WindParams
+
+# Height of the UGV's mocap rigid body above the ground (markers on its roof).
+UGV_BODY_HEIGHT_M = 0.15
+
+
+def quadrotor_params(airframe: Airframe, *, mass_scale: float = 1.0, inertia_scale: float = 1.0) -> QuadrotorParams:
+    a = airframe
+    return QuadrotorParams(
+        mass_kg=a.mass_kg * mass_scale,
+        inertia_kgm2=tuple(j * inertia_scale for j in a.inertia_kgm2),  # type: ignore[arg-type]
+        arm_length_m=a.arm_length_m,
+        thrust_coeff_N_per_radps2=a.thrust_coeff_N_per_radps2,
+        torque_coeff_m=a.torque_coeff_m,
+        rotor_inertia_kgm2=a.rotor_inertia_kgm2,
+        motor_time_constant_s=a.motor_time_constant_s,
+        motor_speed_min_radps=a.motor_speed_min_radps,
+        motor_speed_max_radps=a.motor_speed_max_radps,
+        drag_coeff_Ns_per_m=a.drag_coeff_Ns_per_m,
+    )
+
+
+@functools.lru_cache(maxsize=8)
+def attitude_design(inertia_kgm2: tuple[float, float, float], att: AttitudeDesign) -> FuzzyDesign:
+    """The LMI design for an airframe (cached: the same inputs give the same gains)."""
+    model = TSFuzzyModel.from_inertia(inertia_kgm2=inertia_kgm2, rate_bounds_radps=att.rate_bounds_radps)
+    return synthesize(
+        model,
+        theorem=att.theorem,
+        disk_q=att.disk_q,
+        disk_r=att.disk_r,
+        gain_bound=att.gain_bound,
+        margin=att.lmi_margin,
+    )
+
+
+def design_for(cfg: Config) -> FuzzyDesign:
+    return attitude_design(tuple(cfg.uav.airframe.inertia_kgm2), cfg.uav.attitude)
+
+
+def formation_params(cfg: Config) -> dict[str, FormationParams]:
+    return {
+        f.name: FormationParams(mode=f.mode, distance_m=f.distance_m, offset_m=f.offset_m, height_m=f.height_m)
+        for f in cfg.team.followers
+    }
+
+
+class _Normals:
+    """Standard normals drawn in blocks: one generator call per thousand samples."""
+
+    def __init__(self, rng: np.random.Generator, block: int = 4096) -> None:
+        self._rng = rng
+        self._block = block
+        self._buf: list[float] = []
+        self._i = 0
+
+    def take(self) -> float:
+        if self._i >= len(self._buf):
+            self._buf = self._rng.standard_normal(self._block).tolist()
+            self._i = 0
+        v = self._buf[self._i]
+        self._i += 1
+        return v
+
+
+@dataclass
+class _Uav:
+    name: str
+    quad: Quadrotor
+    fc: FlightController
+    wind: WindModel
+    imu: _Normals
+    motor_cmd: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+
+@dataclass
+class SimResult:
+    metrics: dict
+    events: list[dict]
+    completed: bool
+    accumulator: MetricsAccumulator
+    station: Station
+    counters: dict = field(default_factory=dict)
+
+
+def simulate(
+    cfg: Config,
+    *,
+    seed: int | None = None,
+    out_dir: str | pathlib.Path | None = None,
+    design: FuzzyDesign | None = None,
+) -> SimResult:
+    """Run the scenario of ``cfg`` to its end (done, aborted or timed out)."""
+    wall0 = time.perf_counter()
+    seed = cfg.sim.seed if seed is None else seed
+    ss = np.random.SeedSequence(seed)
+    n_uav = len(cfg.team.followers)
+    rng_mocap, *rng_rest = (np.random.default_rng(s) for s in ss.spawn(1 + 2 * n_uav))
+    design = design or design_for(cfg)
+
+    station = Station(cfg)
+    path = station.path
+    r = cfg.rates
+    dt = 1.0 / r.physics_hz
+    n_att = round(r.physics_hz / r.attitude_hz)
+    n_gcs = round(r.physics_hz / r.gcs_hz)
+    n_ugv = round(r.physics_hz / r.ugv_hz)
+
+    u = cfg.ugv
+    ugv = Bicycle(
+        BicycleParams(
+            wheelbase_m=u.wheelbase_m,
+            steer_limit_rad=u.steer_limit_rad,
+            steer_rate_limit_radps=u.steer_rate_limit_radps,
+            steer_time_constant_s=u.steer_time_constant_s,
+            speed_max_mps=u.speed_max_mps,
+            drive_time_constant_s=u.drive_time_constant_s,
+            drive_gain=u.drive_gain,
+            rolling_friction_mps2=u.rolling_friction_mps2,
+            accel_max_mps2=u.accel_max_mps2,
+        ),
+        x_m=u.start_m[0],
+        y_m=u.start_m[1],
+        yaw_rad=path.heading_at(0.0),
+    )
+    plant = quadrotor_params(
+        cfg.uav.airframe, mass_scale=cfg.sim.plant_mass_scale, inertia_scale=cfg.sim.plant_inertia_scale
+    )
+    believed = quadrotor_params(cfg.uav.airframe)
+    w = cfg.wind
+    wind_params = WindParams(mean_mps=w.mean_mps, gust_std_mps=w.gust_std_mps, gust_time_constant_s=w.gust_time_constant_s)
+    uavs: list[_Uav] = []
+    for i, f in enumerate(cfg.team.followers):
+        uavs.append(
+            _Uav(
+                name=f.name,
+                quad=Quadrotor(plant, position_m=(f.start_m[0], f.start_m[1], 0.0), yaw_rad=path.heading_at(0.0)),
+                fc=FlightController(airframe=believed, attitude=FuzzyAttitudeController(design)),
+                wind=WindModel(wind_params, rng=rng_rest[2 * i]),
+                imu=_Normals(rng_rest[2 * i + 1]),
+            )
+        )
+    m = cfg.mocap
+    mocap = MocapModel(
+        MocapParams(
+            rate_hz=m.rate_hz,
+            position_noise_m=m.position_noise_m,
+            attitude_noise_rad=m.attitude_noise_rad,
+            latency_s=m.latency_s,
+            jitter_s=m.jitter_s,
+            dropout_probability=m.dropout_probability,
+            outlier_probability=m.outlier_probability,
+            outlier_m=m.outlier_m,
+        ),
+        rng=rng_mocap,
+    )
+    acc = MetricsAccumulator(path, formation_params(cfg), source="truth")
+    events: list[dict] = []
+    recorder = None
+    if out_dir is not None:
+        from gcs.recorder import RunRecorder
+
+        recorder = RunRecorder(out_dir)
+
+    pending: list[tuple[float, int, MocapSample]] = []  # arrival-ordered heap
+    mocap_period = mocap.period_s
+    next_mocap = 0.0
+    drive_speed = drive_steer = 0.0
+    imu_rate_sd = cfg.sim.imu_rate_noise_radps
+    imu_att_sd = cfg.sim.imu_attitude_noise_rad
+    timeout_steps = int(math.ceil((cfg.mission.timeout_s + 5.0) * r.physics_hz))
+    phase = Phase.PREFLIGHT
+    k = 0
+    try:
+        while k <= timeout_steps:
+            t = k * dt
+            if t >= next_mocap - 1e-12:
+                next_mocap += mocap_period
+                ugv_q = quat_from_euler(0.0, 0.0, ugv.yaw_rad)
+                smp = mocap.sample(u.name, t, (ugv.x_m, ugv.y_m, UGV_BODY_HEIGHT_M), ugv_q)
+                if smp is not None:
+                    heapq.heappush(pending, (smp.t_arrival_s, smp.seq, smp))
+                for uv in uavs:
+                    q = uv.quad
+                    smp = mocap.sample(uv.name, t, q.position_m, q.quaternion_wxyz)
+                    if smp is not None:
+                        heapq.heappush(pending, (smp.t_arrival_s, smp.seq, smp))
+            if k % n_gcs == 0:
+                while pending and pending[0][0] <= t:
+                    _, _, smp = heapq.heappop(pending)
+                    station.on_mocap(smp.body, smp.t_exposure_s, smp.position_m, smp.quaternion_wxyz)
+                statuses = {
+                    uv.name: UavStatus(connected=True, armed=uv.fc.armed, offboard=uv.fc.offboard, landed=uv.quad.landed)
+                    for uv in uavs
+                }
+                out = station.step(t, uavs=statuses, ugv=UgvStatus(alive=True, speed_mps=ugv.speed_mps))
+                by_name = {uv.name: uv for uv in uavs}
+                for req in out.requests:
+                    fc = by_name[req.vehicle].fc
+                    if req.action == "offboard":
+                        fc.set_mode(t, "OFFBOARD")
+                    elif req.action == "arm":
+                        fc.arm(t)
+                    elif req.action == "disarm":
+                        fc.disarm(t)
+                for name, sp in out.setpoints.items():
+                    if sp is not None:
+                        by_name[name].fc.set_attitude_target(t, sp)
+                drive_speed, drive_steer = out.drive.speed_mps, out.drive.steer_rad
+                for ev in out.events:
+                    row = {"t_s": round(ev.t_s, 6), "kind": ev.kind, **ev.data}
+                    events.append(row)
+                    if recorder is not None:
+                        recorder.event(ev.t_s, ev.kind, ev.data)
+                phase = out.phase
+                if phase == Phase.COOPERATIVE:
+                    c, s = math.cos(ugv.yaw_rad), math.sin(ugv.yaw_rad)
+                    acc.add(
+                        t,
+                        ugv_xy_m=(ugv.x_m, ugv.y_m),
+                        ugv_yaw_rad=ugv.yaw_rad,
+                        ugv_velocity_mps=(ugv.speed_mps * c, ugv.speed_mps * s),
+                        ugv_yaw_rate_radps=ugv.yaw_rate_radps,
+                        s_ref_m=out.ugv_s_ref_m,
+                        uavs={uv.name: (uv.quad.position_m, uv.quad.rpy_rad()) for uv in uavs},
+                    )
+                if recorder is not None:
+                    recorder.telemetry(_telemetry_row(t, out, ugv, uavs))
+                if phase in (Phase.DONE, Phase.ABORTED):
+                    break
+            if k % n_ugv == 0:
+                ugv.step(dt * n_ugv, speed_cmd_mps=drive_speed, steer_cmd_rad=drive_steer)
+            for uv in uavs:
+                q = uv.quad
+                if k % n_att == 0:
+                    roll, pitch, yaw = q.rpy_rad()
+                    p, qq, rr = q.rates_radps
+                    n = uv.imu.take
+                    uv.motor_cmd = uv.fc.update(
+                        t,
+                        rpy_rad=(roll + imu_att_sd * n(), pitch + imu_att_sd * n(), yaw + imu_att_sd * n()),
+                        rates_radps=(p + imu_rate_sd * n(), qq + imu_rate_sd * n(), rr + imu_rate_sd * n()),
+                    )
+                q.step(dt, uv.motor_cmd, uv.wind.step(dt))
+            k += 1
+        sim_time = k * dt
+        completed = phase == Phase.DONE
+        metrics = metrics_document(
+            acc,
+            completed=completed,
+            sim_time_s=sim_time,
+            wall_time_s=time.perf_counter() - wall0,
+            failsafes=station.mission.failsafes,
+        )
+        counters = {
+            "mocap_dropped": mocap.dropped,
+            "mocap_outliers": mocap.outliers,
+            "mocap_rejected": station.mocap_rejected,
+            "nonfinite_setpoints": sum(uv.fc.nonfinite_setpoints for uv in uavs),
+        }
+        if recorder is not None:
+            from gcs.report import write_report
+
+            recorder.write_json("metrics.json", metrics)
+            write_report(recorder.dir / "report.png", path=path, series=acc.series, metrics=metrics)
+        return SimResult(metrics, events, completed, acc, station, counters)
+    finally:
+        if recorder is not None:
+            recorder.close()
+
+
+def _telemetry_row(t: float, out, ugv: Bicycle, uavs: list[_Uav]) -> dict:
+    row = {
+        "t_s": round(t, 4),
+        "phase": str(out.phase),
+        "ugv": [round(ugv.x_m, 4), round(ugv.y_m, 4), round(ugv.yaw_rad, 4), round(ugv.speed_mps, 4)],
+        "drive": [round(out.drive.speed_mps, 4), round(out.drive.steer_rad, 4)],
+    }
+    for uv in uavs:
+        p = uv.quad.position_m
+        rpy = uv.quad.rpy_rad()
+        row[uv.name] = [round(v, 4) for v in (*p, *rpy)]
+    return row

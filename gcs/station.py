@@ -1,0 +1,434 @@
+"""The ground workstation's core: estimation -> mission -> planner -> controllers.
+
+One :class:`Station` is the whole control side of the paper's workstation (section 4),
+without any transport: ``on_mocap`` takes pose samples as they arrive, ``step`` runs one
+fixed-rate cycle and returns what to send (a drive command for the UGV, an attitude
+setpoint per UAV, requests such as arm/offboard/disarm) and what to show. The in-process
+simulation and the distributed GCS both drive this same object, so what the tests
+measure in simulation is the code that flies.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from gcs.config import Config
+from gcs.control.formation import FormationParams, FormationReference, formation_reference
+from gcs.control.position import AttitudeTarget, PositionPID, PositionPIDParams, PositionReference
+from gcs.control.pure_pursuit import PurePursuit, PurePursuitParams
+from gcs.control.speed import SpeedPI, SpeedPIParams, along_track_speed
+from gcs.control.trajectory import Path, SpeedProfile
+from gcs.estimation import BodyEstimate, BodyEstimator, EstimatorParams
+from gcs.frames import wrap_pi
+from gcs.mission import AIRBORNE, Event, Mission, MissionInputs, MissionTiming, Phase
+
+# A request is re-sent at this period until the vehicle reports it done (as QGC does).
+_REQUEST_RETRY_S = 1.0
+# Setpoints must stream this long before OFFBOARD is requested (PX4 refuses otherwise).
+_PRESTREAM_S = 0.3
+_AT_HEIGHT_TOL_M = 0.08
+_UGV_STOPPED_MPS = 0.02
+_END_TOL_M = 0.02
+
+
+@dataclass(frozen=True, slots=True)
+class UavStatus:
+    """What the GCS knows of one autopilot (heartbeat, EXTENDED_SYS_STATE)."""
+
+    connected: bool
+    armed: bool
+    offboard: bool
+    landed: bool
+
+
+@dataclass(frozen=True, slots=True)
+class UgvStatus:
+    alive: bool
+    speed_mps: float
+    """Measured (wheel encoder) speed; NaN when unknown, then mocap's is used."""
+
+
+@dataclass(frozen=True, slots=True)
+class DriveCommand:
+    speed_mps: float
+    steer_rad: float
+
+
+@dataclass(frozen=True, slots=True)
+class Request:
+    vehicle: str
+    action: str
+    """'offboard', 'arm' or 'disarm'."""
+
+
+@dataclass(slots=True)
+class FollowerView:
+    """Per-UAV values for the viewer and the recorder."""
+
+    reference: PositionReference | None = None
+    formation: FormationReference | None = None
+    setpoint: AttitudeTarget | None = None
+
+
+@dataclass(slots=True)
+class StationOutput:
+    t_s: float
+    phase: Phase
+    drive: DriveCommand
+    setpoints: dict[str, AttitudeTarget | None]
+    requests: list[Request]
+    events: list[Event]
+    ugv_s_ref_m: float = 0.0
+    ugv_lookahead_xy_m: tuple[float, float] | None = None
+    followers: dict[str, FollowerView] = field(default_factory=dict)
+
+
+def _smoothstep(w: float) -> tuple[float, float]:
+    """C1 blend 0..1 and its derivative by w."""
+    if w <= 0.0:
+        return 0.0, 0.0
+    if w >= 1.0:
+        return 1.0, 0.0
+    return w * w * (3.0 - 2.0 * w), 6.0 * w * (1.0 - w)
+
+
+class _Follower:
+    def __init__(self, name: str, fparams: FormationParams, pid: PositionPID) -> None:
+        self.name = name
+        self.formation = fparams
+        self.pid = pid
+        self.direction: tuple[float, float] | None = None
+        self.hover_xyz: tuple[float, float, float] | None = None
+        self.hover_yaw = 0.0
+        self.takeoff_z0 = 0.0
+        self.land_xyz: tuple[float, float, float] | None = None
+        self.land_yaw = 0.0
+        self.last_request: dict[str, float] = {}
+        self.view = FollowerView()
+
+
+class Station:
+    """Step signature: ``step(t_s, *, uavs, ugv) -> StationOutput`` at ``rates.gcs_hz``."""
+
+    def __init__(self, cfg: Config, *, path: Path | None = None) -> None:
+        self.cfg = cfg
+        tr = cfg.trajectory
+        self.path = path or Path.from_waypoints(tr.waypoints_m, spacing_m=tr.spacing_m)
+        self.profile = SpeedProfile.plan(
+            self.path,
+            speed_max_mps=tr.speed_max_mps,
+            accel_max_mps2=tr.accel_max_mps2,
+            lateral_accel_max_mps2=tr.lateral_accel_max_mps2,
+        )
+        u = cfg.ugv
+        self.ugv_name = u.name
+        self.pursuit = PurePursuit(
+            PurePursuitParams(
+                wheelbase_m=u.wheelbase_m,
+                lookahead_gain_s=u.pursuit.lookahead_gain_s,
+                lookahead_min_m=u.pursuit.lookahead_min_m,
+                lookahead_max_m=u.pursuit.lookahead_max_m,
+                steer_limit_rad=u.steer_limit_rad,
+            ),
+            self.path,
+        )
+        sp = u.speed
+        self.speed_pi = SpeedPI(
+            SpeedPIParams(
+                kf=sp.kf,
+                kp=sp.kp,
+                ki=sp.ki,
+                u_min_mps=-u.speed_max_mps,
+                u_max_mps=u.speed_max_mps,
+                k_s_per_s=sp.along_track_gain_per_s,
+            )
+        )
+        e = cfg.estimation
+        eparams = EstimatorParams(
+            position_gain=e.position_gain,
+            velocity_gain=e.velocity_gain,
+            gate_m=e.gate_m,
+            stale_after_s=e.stale_after_s,
+        )
+        self.estimators: dict[str, BodyEstimator] = {u.name: BodyEstimator(eparams)}
+        pp = cfg.uav.position
+        pid_params = PositionPIDParams(
+            kp_xy_per_s2=pp.kp_xy_per_s2,
+            ki_xy_per_s3=pp.ki_xy_per_s3,
+            kd_xy_per_s=pp.kd_xy_per_s,
+            kp_z_per_s2=pp.kp_z_per_s2,
+            ki_z_per_s3=pp.ki_z_per_s3,
+            kd_z_per_s=pp.kd_z_per_s,
+            integral_limit_mps2=pp.integral_limit_mps2,
+            accel_max_xy_mps2=pp.accel_max_xy_mps2,
+            accel_max_z_mps2=pp.accel_max_z_mps2,
+            tilt_max_rad=pp.tilt_max_rad,
+            hover_thrust=pp.hover_thrust,
+        )
+        self.followers: dict[str, _Follower] = {}
+        for f in cfg.team.followers:
+            self.estimators[f.name] = BodyEstimator(eparams)
+            self.followers[f.name] = _Follower(
+                f.name,
+                FormationParams(mode=f.mode, distance_m=f.distance_m, offset_m=f.offset_m, height_m=f.height_m),
+                PositionPID(pid_params),
+            )
+        m = cfg.mission
+        self.mission = Mission(
+            MissionTiming(
+                hover_s=m.hover_s,
+                join_s=m.join_s,
+                settle_s=m.settle_s,
+                stop_hold_s=m.stop_hold_s,
+                timeout_s=m.timeout_s,
+                trajectory_s=self.profile.duration_s,
+            )
+        )
+        self.dt_s = 1.0 / cfg.rates.gcs_hz
+        self._coop_t0: float | None = None
+        self._last_steer = 0.0
+        self.mocap_rejected = 0
+        self.mocap_unknown = 0
+
+    # --- inputs ------------------------------------------------------------------
+
+    def on_mocap(
+        self,
+        body: str,
+        t_exposure_s: float,
+        position_m: tuple[float, float, float],
+        quaternion_wxyz: tuple[float, float, float, float],
+        *,
+        tracking_valid: bool = True,
+    ) -> bool:
+        est = self.estimators.get(body)
+        if est is None:
+            self.mocap_unknown += 1
+            return False
+        ok = est.update(t_exposure_s, position_m, quaternion_wxyz, tracking_valid=tracking_valid)
+        if not ok:
+            self.mocap_rejected += 1
+        return ok
+
+    def estimate(self, body: str, t_s: float) -> BodyEstimate:
+        return self.estimators[body].estimate(t_s)
+
+    # --- the cycle ---------------------------------------------------------------
+
+    def step(self, t_s: float, *, uavs: dict[str, UavStatus], ugv: UgvStatus) -> StationOutput:
+        ests = {name: est.estimate(t_s) for name, est in self.estimators.items()}
+        leader = ests[self.ugv_name]
+        phase_before = self.mission.phase
+        ugv_speed = ugv.speed_mps if math.isfinite(ugv.speed_mps) else math.hypot(*leader.velocity_mps[:2])
+
+        statuses = [uavs.get(n) for n in self.followers]
+        connected = all(s is not None and s.connected for s in statuses)
+        inputs = MissionInputs(
+            bodies_tracked=all(e.healthy for e in ests.values()),
+            uavs_connected=connected,
+            ugv_alive=ugv.alive,
+            uavs_armed=connected and all(s.armed for s in statuses),  # type: ignore[union-attr]
+            uavs_offboard=connected and all(s.offboard for s in statuses),  # type: ignore[union-attr]
+            uavs_landed=connected and all(s.landed for s in statuses),  # type: ignore[union-attr]
+            uavs_at_height=all(
+                abs(ests[n].position_m[2] - f.formation.height_m) < _AT_HEIGHT_TOL_M for n, f in self.followers.items()
+            ),
+            ugv_stopped=abs(ugv_speed) < _UGV_STOPPED_MPS,
+            takeoff_ramp_done=all(self._takeoff_done(t_s, f) for f in self.followers.values()),
+        )
+        self._failsafe_checks(t_s, ests, ugv, connected)
+        phase = self.mission.update(t_s, inputs)
+        if phase != phase_before:
+            self._on_enter(t_s, phase, ests, leader)
+
+        drive, s_ref, lookahead = self._ugv_control(t_s, phase, leader, ugv_speed)
+        setpoints: dict[str, AttitudeTarget | None] = {}
+        requests: list[Request] = []
+        for name, f in self.followers.items():
+            setpoints[name] = self._uav_control(t_s, phase, f, ests[name], leader)
+            requests.extend(self._requests(t_s, phase, f, uavs.get(name)))
+        return StationOutput(
+            t_s=t_s,
+            phase=phase,
+            drive=drive,
+            setpoints=setpoints,
+            requests=requests,
+            events=self.mission.drain_events(),
+            ugv_s_ref_m=s_ref,
+            ugv_lookahead_xy_m=lookahead,
+            followers={n: f.view for n, f in self.followers.items()},
+        )
+
+    @property
+    def cooperative_t0_s(self) -> float | None:
+        return self._coop_t0
+
+    def s_reference(self, t_s: float) -> float:
+        """Arc length of the time-parameterised UGV reference at ``t_s``."""
+        if self._coop_t0 is None:
+            return 0.0
+        return self.profile.reference_at(t_s - self._coop_t0).s_m
+
+    # --- internals ---------------------------------------------------------------
+
+    def _failsafe_checks(self, t_s: float, ests: dict[str, BodyEstimate], ugv: UgvStatus, connected: bool) -> None:
+        ph = self.mission.phase
+        if ph in (Phase.PREFLIGHT, Phase.DONE, Phase.ABORTED):
+            return
+        for name, e in ests.items():
+            if not e.healthy:
+                self.mission.failsafe(t_s, "mocap_lost", f"{name}: no mocap for {e.age_s:.2f} s")
+                return
+        if not connected:
+            self.mission.failsafe(t_s, "uav_link_lost", "a UAV's heartbeat timed out")
+        elif not ugv.alive and ph != Phase.LANDING:
+            self.mission.failsafe(t_s, "ugv_lost", f"{self.ugv_name} liveliness lost")
+
+    def _takeoff_done(self, t_s: float, f: _Follower) -> bool:
+        if self.mission.phase != Phase.TAKEOFF:
+            return False
+        ramp_s = (f.formation.height_m - f.takeoff_z0) / self.cfg.uav.takeoff_speed_mps
+        return t_s - self.mission.phase_start_s >= ramp_s
+
+    def _on_enter(self, t_s: float, phase: Phase, ests: dict[str, BodyEstimate], leader: BodyEstimate) -> None:
+        for name, f in self.followers.items():
+            e = ests[name]
+            if phase == Phase.ARMING:
+                f.pid.reset()
+            elif phase == Phase.TAKEOFF:
+                f.hover_xyz = (e.position_m[0], e.position_m[1], f.formation.height_m)
+                f.hover_yaw = e.yaw_rad
+                f.takeoff_z0 = e.position_m[2]
+            elif phase == Phase.LANDING:
+                f.land_xyz = e.position_m if math.isfinite(e.position_m[0]) else f.hover_xyz
+                f.land_yaw = e.yaw_rad if math.isfinite(e.yaw_rad) else f.hover_yaw
+        if phase == Phase.COOPERATIVE:
+            self._coop_t0 = t_s
+            self.speed_pi.reset()
+
+    def _ugv_control(
+        self, t_s: float, phase: Phase, leader: BodyEstimate, speed_mps: float
+    ) -> tuple[DriveCommand, float, tuple[float, float] | None]:
+        if phase != Phase.COOPERATIVE or not leader.healthy:
+            self.speed_pi.reset()
+            return DriveCommand(0.0, self._last_steer if phase == Phase.STOP else 0.0), self.s_reference(t_s), None
+        x, y, _ = leader.position_m
+        pc = self.pursuit.update(t_s, x_m=x, y_m=y, yaw_rad=leader.yaw_rad, speed_mps=speed_mps)
+        ref = self.profile.reference_at(t_s - self._coop_t0)  # type: ignore[operator]
+        sp = self.cfg.ugv.speed
+        finished = t_s - self._coop_t0 >= self.profile.duration_s  # type: ignore[operator]
+        if finished and abs(ref.s_m - pc.s_closest_m) < _END_TOL_M:
+            # At the end of the path: hold still rather than let the PI hunt on friction.
+            self.speed_pi.reset()
+            speed_cmd = 0.0
+        else:
+            v_d = along_track_speed(
+                ref.speed_mps,
+                ref.s_m,
+                pc.s_closest_m,
+                k_s_per_s=sp.along_track_gain_per_s,
+                max_correction_mps=sp.along_track_max_mps,
+            )
+            speed_cmd = self.speed_pi.update(self.dt_s, v_desired_mps=v_d, v_measured_mps=speed_mps)
+        self._last_steer = pc.steer_rad
+        return DriveCommand(speed_cmd, pc.steer_rad), ref.s_m, (pc.target_x_m, pc.target_y_m)
+
+    def _formation(self, f: _Follower, e: BodyEstimate, leader: BodyEstimate) -> FormationReference:
+        ref = formation_reference(
+            f.formation,
+            leader_xy_m=(leader.position_m[0], leader.position_m[1]),
+            leader_yaw_rad=leader.yaw_rad,
+            leader_velocity_mps=(leader.velocity_mps[0], leader.velocity_mps[1]),
+            leader_yaw_rate_radps=leader.yaw_rate_radps,
+            follower_xy_m=(e.position_m[0], e.position_m[1]),
+            previous_direction=f.direction,
+        )
+        f.direction = ref.direction
+        return ref
+
+    def _uav_control(
+        self, t_s: float, phase: Phase, f: _Follower, e: BodyEstimate, leader: BodyEstimate
+    ) -> AttitudeTarget | None:
+        f.view.formation = None
+        if phase == Phase.PREFLIGHT:
+            f.view.reference = f.view.setpoint = None
+            return None
+        yaw_now = e.yaw_rad if math.isfinite(e.yaw_rad) else 0.0
+        idle = AttitudeTarget(roll_rad=0.0, pitch_rad=0.0, yaw_rad=yaw_now, thrust=0.0)
+        if phase in (Phase.ARMING, Phase.DONE, Phase.ABORTED):
+            f.view.reference = None
+            f.view.setpoint = idle
+            return idle
+        in_phase = t_s - self.mission.phase_start_s
+        hover = f.hover_xyz or (e.position_m[0], e.position_m[1], f.formation.height_m)
+        integrate = e.position_m[2] > 0.05
+        if phase == Phase.TAKEOFF:
+            v = self.cfg.uav.takeoff_speed_mps
+            z = min(f.formation.height_m, f.takeoff_z0 + v * in_phase)
+            vz = v if z < f.formation.height_m else 0.0
+            ref = PositionReference((hover[0], hover[1], z), (0.0, 0.0, vz), yaw_rad=f.hover_yaw)
+        elif phase == Phase.HOVER:
+            ref = PositionReference(hover, yaw_rad=f.hover_yaw)
+        elif phase == Phase.JOIN:
+            fr = self._formation(f, e, leader)
+            f.view.formation = fr
+            w, dw = _smoothstep(in_phase / self.cfg.mission.join_s)
+            dwdt = dw / self.cfg.mission.join_s
+            pos = (
+                hover[0] + w * (fr.x_m - hover[0]),
+                hover[1] + w * (fr.y_m - hover[1]),
+                hover[2] + w * (fr.z_m - hover[2]),
+            )
+            vel = (
+                w * fr.vx_mps + dwdt * (fr.x_m - hover[0]),
+                w * fr.vy_mps + dwdt * (fr.y_m - hover[1]),
+                dwdt * (fr.z_m - hover[2]),
+            )
+            dyaw = wrap_pi(fr.yaw_rad - f.hover_yaw)
+            ref = PositionReference(
+                pos, vel, yaw_rad=wrap_pi(f.hover_yaw + w * dyaw), yaw_rate_radps=dwdt * dyaw + w * fr.yaw_rate_radps
+            )
+        elif phase in (Phase.COOPERATIVE, Phase.STOP):
+            fr = self._formation(f, e, leader)
+            f.view.formation = fr
+            ref = PositionReference(
+                (fr.x_m, fr.y_m, fr.z_m), (fr.vx_mps, fr.vy_mps, 0.0), yaw_rad=fr.yaw_rad, yaw_rate_radps=fr.yaw_rate_radps
+            )
+        else:  # LANDING
+            land = f.land_xyz or hover
+            if e.position_m[2] < 0.03:
+                f.view.reference = None
+                f.view.setpoint = idle
+                return idle
+            v = self.cfg.uav.land_speed_mps
+            # Aim below the ground so touchdown is firm; the land detector ends it.
+            z = max(-0.3, land[2] - v * in_phase)
+            ref = PositionReference((land[0], land[1], z), (0.0, 0.0, -v), yaw_rad=f.land_yaw)
+            integrate = False
+        f.view.reference = ref
+        sp = f.pid.update(
+            self.dt_s, position_m=e.position_m, velocity_mps=e.velocity_mps, yaw_rad=yaw_now, reference=ref, integrate=integrate
+        )
+        f.view.setpoint = sp
+        return sp
+
+    def _requests(self, t_s: float, phase: Phase, f: _Follower, st: UavStatus | None) -> list[Request]:
+        if st is None or not st.connected:
+            return []
+        want: list[str] = []
+        if phase == Phase.ARMING and t_s - self.mission.phase_start_s >= _PRESTREAM_S:
+            if not st.offboard:
+                want.append("offboard")
+            elif not st.armed:
+                want.append("arm")
+        elif phase in (Phase.DONE, Phase.ABORTED) or (phase == Phase.LANDING and st.landed):
+            if st.armed:
+                want.append("disarm")
+        out = []
+        for action in want:
+            last = f.last_request.get(action, -math.inf)
+            if t_s - last >= _REQUEST_RETRY_S:
+                f.last_request[action] = t_s
+                out.append(Request(f.name, action))
+        return out

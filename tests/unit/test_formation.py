@@ -1,0 +1,54 @@
+"""Eq. 5 geometry, its degenerate case, and the leader-frame offset mode."""
+
+import math
+
+import pytest
+
+from gcs.control.formation import FormationParams, formation_reference
+
+EQ5 = FormationParams(mode="eq5", distance_m=0.5, offset_m=(0.0, 0.0), height_m=1.0)
+
+
+def ref(params, follower, leader=(1.0, 2.0), yaw=0.3, vel=(0.2, 0.1), rate=0.05, prev=None):
+    return formation_reference(
+        params,
+        leader_xy_m=leader,
+        leader_yaw_rad=yaw,
+        leader_velocity_mps=vel,
+        leader_yaw_rate_radps=rate,
+        follower_xy_m=follower,
+        previous_direction=prev,
+    )
+
+
+def test_eq5_on_the_leader_follower_line_at_distance_L():
+    r = ref(EQ5, follower=(4.0, 6.0))  # 3-4-5 triangle from the leader
+    assert (r.x_m, r.y_m) == pytest.approx((1.0 + 0.5 * 0.6, 2.0 + 0.5 * 0.8))
+    assert math.hypot(r.x_m - 1.0, r.y_m - 2.0) == pytest.approx(0.5)
+    assert r.yaw_rad == pytest.approx(0.3)  # psi_RF = psi_L
+    assert r.z_m == 1.0
+    assert (r.vx_mps, r.vy_mps) == (0.2, 0.1)
+    assert r.yaw_rate_radps == 0.05
+
+
+def test_eq5_follower_already_in_place_has_zero_error():
+    r = ref(EQ5, follower=(1.0, 2.5))
+    assert (r.x_m, r.y_m) == pytest.approx((1.0, 2.5))
+
+
+def test_eq5_degenerate_keeps_previous_direction_or_goes_behind():
+    r = ref(EQ5, follower=(1.0, 2.0), prev=(0.0, -1.0))
+    assert (r.x_m, r.y_m) == pytest.approx((1.0, 1.5))
+    r = ref(EQ5, follower=(1.0, 2.0), yaw=0.0)
+    assert (r.x_m, r.y_m) == pytest.approx((0.5, 2.0))  # behind a leader facing +x
+    assert all(map(math.isfinite, (r.x_m, r.y_m, *r.direction)))
+
+
+def test_offset_mode_rotates_with_leader_and_feeds_forward_rigid_velocity():
+    p = FormationParams(mode="offset", distance_m=0.0, offset_m=(-0.5, 0.2), height_m=1.5)
+    r = ref(p, follower=(9.0, 9.0), leader=(0.0, 0.0), yaw=math.pi / 2, vel=(0.0, 0.3), rate=0.4)
+    # Facing +y: forward is +y, left is -x.
+    assert (r.x_m, r.y_m) == pytest.approx((-0.2, -0.5))
+    # v = v_L + w x r, r = (-0.2, -0.5): w x r = (0.4*0.5, -0.4*0.2)
+    assert (r.vx_mps, r.vy_mps) == pytest.approx((0.2, 0.3 - 0.08))
+    assert r.z_m == 1.5

@@ -1,0 +1,621 @@
+"""Quadrotor rigid-body model: Newton-Euler dynamics of Li & Zhu 2022, eq. 2-3.
+
+Frames and conventions (the project's, see ``gcs/frames.py``):
+
+- world ENU (x east, y north, z up), body FLU (x forward, y left, z up);
+- quaternion ``(w, x, y, z)`` rotating body vectors into the world, i.e. the paper's
+  ``R_b^e`` (ZYX order: yaw psi, then pitch theta, then roll phi);
+- position is the centre of mass; body rates ``(p, q, r)`` are about the body axes.
+
+Airframe: X configuration with PX4's quad-X numbering. Seen from above, with the nose
+up the page::
+
+          front (+x body)
+        3 (CW)    1 (CCW)
+             \\   /
+              [ ]          left = +y body
+             /   \\
+        2 (CCW)   4 (CW)
+
+    motor  position (x, y) body       spin (from above)  yaw reaction on the body
+    1      (+d, -d)  front-right      CCW                -k_m f_1   (clockwise)
+    2      (-d, +d)  rear-left        CCW                -k_m f_2
+    3      (+d, +d)  front-left       CW                 +k_m f_3   (counter-clockwise)
+    4      (-d, -d)  rear-right       CW                 +k_m f_4
+
+with ``d = arm_length_m / sqrt(2)``. A rotor's drag torque opposes its spin, so the
+body is pushed the other way: speeding up the CW pair (3, 4) yaws the vehicle
+counter-clockwise (positive r about z up). Each motor thrusts ``f_i = k_f w_i^2``
+along body +z.
+
+Equations (eq. 2 in full 6-DOF, with the moments of eq. 3)::
+
+    m dv/dt   = -m g e_z + R(q) [0, 0, T] - D (v - v_wind)       (world frame)
+    J dw/dt   = M - w x (J w) - w x [0, 0, J_r Omega_r]         (body frame)
+    dq/dt     = 0.5 q (x) [0, w]
+    dw_i/dt   = (clip(u_i) - w_i) / tau_motor                   (motor lag)
+
+``D = diag(drag_coeff_Ns_per_m)`` acts on the air-relative velocity along the *world*
+axes (with equal x/y coefficients this is yaw-invariant; for the small tilts of this
+mission the body/world difference is negligible and the world form is cheaper).
+
+Gyroscopic term. A CCW rotor's angular momentum is ``+J_r w_i`` along body z, a CW
+rotor's is ``-J_r w_i``, so ``Omega_r = w_1 + w_2 - w_3 - w_4`` (signed sum, CCW
+positive). Expanding ``-w x [0, 0, J_r Omega_r] = (-q J_r Omega_r, +p J_r Omega_r, 0)``
+gives, for roll, ``(J_r / J_x)(-w_1 - w_2 + w_3 + w_4) q``: exactly eq. 3's
+``(J_rz / J_x)(-w_1 + w_2 - w_3 + w_4) theta_dot`` once the paper's sequential numbering
+(odd rotors CCW) is mapped onto PX4's (CCW rotors are 1 and 2 here); the pitch term
+has the opposite sign, as in eq. 3. The reaction torque of rotor *acceleration*
+(``J_r dw_i/dt`` about z) is neglected, as in eq. 3.
+
+Integration: one fixed RK4 step, inputs (motor command, wind) held over the step. The
+motor lag is solved exactly (``w(t) = u + (w_0 - u) exp(-t / tau)``) and evaluated at
+the RK4 stage times, so the lag is exact, unconditionally stable for any step, and
+does not spoil RK4's fourth order.
+
+Ground contact: the ground is ``z = 0`` and the vehicle rests with its centre of mass
+at ``z = 0`` (no landing-gear height, for simplicity). On the ground and with net
+vertical force ``<= 0`` the vehicle stays at rest (no penetration, zero velocity and
+rates, roll/pitch held level, yaw kept; ground friction holds it against wind). It
+lifts off when thrust exceeds weight. A descent into the ground is a perfectly
+inelastic touchdown: position clamped to ``z = 0``, velocity and rates zeroed, the
+airframe levelled (no bounce, no tip-over model) and ``landed`` becomes true.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "Quadrotor",
+    "QuadrotorParams",
+    "QuadrotorState",
+    "allocation_matrix",
+    "mix",
+]
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+Vec4 = tuple[float, float, float, float]
+
+_SQRT1_2 = math.sqrt(0.5)
+_isfinite = math.isfinite
+
+
+@dataclass(frozen=True, kw_only=True)
+class QuadrotorParams:
+    """Airframe parameters of a Quanser QDrone-sized X quadrotor (SI units).
+
+    The defaults match ``config/default.toml`` ``[uav.airframe]``. Derived: hover at
+    ~50 % of maximum thrust (thrust-to-weight ~2.0), hover speed ~707 rad/s.
+    """
+
+    mass_kg: float = 1.10
+    """All-up mass with battery (QDrone class, ~1.1 kg)."""
+    inertia_kgm2: Vec3 = (0.0110, 0.0120, 0.0210)
+    """Principal moments (J_x, J_y, J_z) about body FLU axes; fixed by the team
+    (0.36 m X frame, battery on the belly, slightly asymmetric)."""
+    arm_length_m: float = 0.18
+    """Centre to motor axis (estimate: ~0.36 m motor-to-motor diagonal)."""
+    thrust_coeff_N_per_radps2: float = 5.4e-6
+    """k_f in f = k_f w^2; sized so 4 k_f w_max^2 = 21.6 N = 2.0 x weight."""
+    torque_coeff_m: float = 0.016
+    """k_m / k_f: rotor drag torque per newton of thrust (typical 0.01-0.02 m)."""
+    rotor_inertia_kgm2: float = 3.0e-5
+    """J_r of one rotor (propeller + motor bell) about its spin axis, eq. 3's J_rz
+    (order of magnitude for an ~8-inch propeller at these speeds)."""
+    motor_time_constant_s: float = 0.02
+    """First-order ESC + motor speed lag (typical 15-30 ms for this class)."""
+    motor_speed_min_radps: float = 100.0
+    """Idle speed while armed (~10 % of max speed, ~1 % of max thrust per motor)."""
+    motor_speed_max_radps: float = 1000.0
+    """Full-throttle speed (~9500 rpm); with k_f above, hover is at ~71 % of it."""
+    drag_coeff_Ns_per_m: Vec3 = (0.20, 0.20, 0.30)
+    """Linear (rotor + body) drag per world axis on air-relative velocity (estimate;
+    identified values for ~1 kg quadrotors are of order 0.1-0.5 N s/m)."""
+    gravity_mps2: float = 9.81
+
+    def __post_init__(self) -> None:
+        checks = (
+            (self.mass_kg > 0.0, "mass_kg must be > 0"),
+            (len(self.inertia_kgm2) == 3 and all(j > 0.0 for j in self.inertia_kgm2),
+             "inertia_kgm2 must be three values > 0"),
+            (self.arm_length_m > 0.0, "arm_length_m must be > 0"),
+            (self.thrust_coeff_N_per_radps2 > 0.0, "thrust_coeff_N_per_radps2 must be > 0"),
+            (self.torque_coeff_m >= 0.0, "torque_coeff_m must be >= 0"),
+            (self.rotor_inertia_kgm2 >= 0.0, "rotor_inertia_kgm2 must be >= 0"),
+            (self.motor_time_constant_s >= 0.0, "motor_time_constant_s must be >= 0"),
+            (0.0 <= self.motor_speed_min_radps < self.motor_speed_max_radps,
+             "need 0 <= motor_speed_min_radps < motor_speed_max_radps"),
+            (len(self.drag_coeff_Ns_per_m) == 3 and all(d >= 0.0 for d in self.drag_coeff_Ns_per_m),
+             "drag_coeff_Ns_per_m must be three values >= 0"),
+            (self.gravity_mps2 >= 0.0, "gravity_mps2 must be >= 0"),
+        )
+        for ok, message in checks:
+            if not ok:
+                raise ValueError(message)
+        if not self.motor_speed_min_radps <= self.hover_motor_speed_radps <= self.motor_speed_max_radps:
+            raise ValueError(
+                f"hover speed {self.hover_motor_speed_radps:.1f} rad/s is outside "
+                f"[{self.motor_speed_min_radps}, {self.motor_speed_max_radps}] rad/s: cannot hover"
+            )
+
+    @property
+    def weight_N(self) -> float:
+        return self.mass_kg * self.gravity_mps2
+
+    @property
+    def max_thrust_N(self) -> float:
+        """Collective thrust with all four motors at motor_speed_max_radps."""
+        return 4.0 * self.thrust_coeff_N_per_radps2 * self.motor_speed_max_radps**2
+
+    @property
+    def min_thrust_N(self) -> float:
+        """Collective thrust with all four motors at idle (motor_speed_min_radps)."""
+        return 4.0 * self.thrust_coeff_N_per_radps2 * self.motor_speed_min_radps**2
+
+    @property
+    def hover_motor_speed_radps(self) -> float:
+        """Equal motor speed whose thrust balances the weight."""
+        return math.sqrt(self.weight_N / (4.0 * self.thrust_coeff_N_per_radps2))
+
+    @property
+    def hover_thrust_fraction(self) -> float:
+        """Hover thrust over maximum thrust (PX4's MPC_THR_HOVER in thrust terms)."""
+        return self.weight_N / self.max_thrust_N
+
+    @property
+    def thrust_to_weight(self) -> float:
+        return self.max_thrust_N / self.weight_N
+
+
+@dataclass(frozen=True)
+class QuadrotorState:
+    """An immutable copy of the model's state (see the :class:`Quadrotor` attributes)."""
+
+    position_m: Vec3
+    velocity_mps: Vec3
+    quaternion_wxyz: Quat
+    rates_radps: Vec3
+    motor_speeds_radps: Vec4
+    rpy_rad: Vec3
+    acceleration_mps2: Vec3
+    specific_force_body_mps2: Vec3
+    landed: bool
+
+
+def allocation_matrix(params: QuadrotorParams) -> np.ndarray:
+    """Forward X allocation: per-motor thrusts f (N, motors 1-4) to [T, tau_x, tau_y, tau_z].
+
+    ``T`` in N along body z; torques in N m about body FLU axes (roll, pitch, yaw): the
+    rotor lift moments and anti-torque moments of eq. 2-3 (Gamma_phi, Gamma_theta,
+    Gamma_psi).
+    """
+    d = params.arm_length_m * _SQRT1_2
+    k = params.torque_coeff_m
+    return np.array(
+        [
+            [1.0, 1.0, 1.0, 1.0],
+            [-d, d, d, -d],  # tau_x = sum y_i f_i: left motors (2, 3) roll right side down
+            [-d, d, -d, d],  # tau_y = -sum x_i f_i: rear motors (2, 4) pitch nose down
+            [-k, -k, k, k],  # CCW rotors (1, 2) react clockwise
+        ]
+    )
+
+
+def mix(params: QuadrotorParams, thrust_N: float, torque_Nm: Sequence[float]) -> Vec4:
+    """Motor speed commands (rad/s, motors 1-4) for a collective thrust and body torques.
+
+    Inverts :func:`allocation_matrix` (its rows are orthogonal, so the inverse is the
+    scaled transpose), then converts per-motor thrust to speed by ``sqrt(f / k_f)``.
+    Saturation follows PX4's sequential desaturation in spirit, with priorities
+
+    1. roll and pitch torque: scaled down (keeping their ratio, i.e. the direction of
+       the attitude correction) only if their spread alone exceeds the motors' range;
+    2. collective thrust: shifted by the least amount that makes room for roll/pitch;
+    3. yaw torque: reduced first, to the largest fraction that fits what is left;
+    4. every motor clipped to [motor_speed_min_radps, motor_speed_max_radps].
+
+    Non-finite inputs are treated as zero (so a NaN thrust gives idle motors).
+    """
+    tau_x, tau_y, tau_z = torque_Nm
+    thrust_N = thrust_N if _isfinite(thrust_N) else 0.0
+    tau_x = tau_x if _isfinite(tau_x) else 0.0
+    tau_y = tau_y if _isfinite(tau_y) else 0.0
+    tau_z = tau_z if _isfinite(tau_z) else 0.0
+
+    kf = params.thrust_coeff_N_per_radps2
+    w_min, w_max = params.motor_speed_min_radps, params.motor_speed_max_radps
+    f_min, f_max = kf * w_min * w_min, kf * w_max * w_max
+    inv_4d = 0.25 / (params.arm_length_m * _SQRT1_2)
+    km = params.torque_coeff_m
+    rx, ry = tau_x * inv_4d, tau_y * inv_4d
+    yz = 0.25 * tau_z / km if km > 0.0 else 0.0
+
+    # Roll/pitch share of each motor (columns of the inverse allocation). Motors 1/2
+    # and 3/4 are diagonal opposites, so the shares come in +-pairs.
+    a, b = rx + ry, rx - ry  # motor 2 gets +a, motor 3 gets +b
+    spread = abs(a) if abs(a) > abs(b) else abs(b)
+    if 2.0 * spread > f_max - f_min:
+        scale = (f_max - f_min) / (2.0 * spread)
+        a, b, spread = a * scale, b * scale, 0.5 * (f_max - f_min)
+    collective = 0.25 * thrust_N
+    if collective < f_min + spread:
+        collective = f_min + spread
+    elif collective > f_max - spread:
+        collective = f_max - spread
+    f1, f2, f3, f4 = collective - a, collective + a, collective + b, collective - b
+
+    # Yaw: the largest fraction of the request that keeps every motor in range. The
+    # CCW pair (1, 2) gets -yz, the CW pair (3, 4) +yz.
+    if yz != 0.0:
+        if yz > 0.0:
+            room = min(f1 - f_min, f2 - f_min, f_max - f3, f_max - f4)
+        else:
+            room = min(f_max - f1, f_max - f2, f3 - f_min, f4 - f_min)
+        ay = abs(yz)
+        if room < ay:
+            yz = yz * (room / ay) if room > 0.0 else 0.0
+        f1, f2, f3, f4 = f1 - yz, f2 - yz, f3 + yz, f4 + yz
+
+    inv_kf = 1.0 / kf
+    out = []
+    for f in (f1, f2, f3, f4):
+        w = math.sqrt(f * inv_kf) if f > 0.0 else 0.0
+        out.append(w_min if w < w_min else (w_max if w > w_max else w))
+    return (out[0], out[1], out[2], out[3])
+
+
+class Quadrotor:
+    """6-DOF quadrotor with motor lag, drag, wind and ground contact (eq. 2-3).
+
+    State attributes (read them freely; they are cheap):
+
+    - ``position_m``: centre of mass, world ENU, m.
+    - ``velocity_mps``: world ENU, m/s.
+    - ``quaternion_wxyz``: unit quaternion rotating body FLU into world ENU.
+    - ``rates_radps``: body angular rates (p, q, r) about FLU axes, rad/s.
+    - ``motor_speeds_radps``: motors 1-4 (PX4 numbering, see the module docstring).
+    - ``rpy_rad()``: ZYX Euler angles (roll, pitch, yaw), rad.
+    - ``acceleration_mps2``: *total* (kinematic) acceleration dv/dt, world ENU, m/s^2,
+      at the current state and last inputs (zero at rest on the ground).
+    - ``specific_force_body_mps2``: what an ideal accelerometer reads, body FLU
+      (``R^T (dv/dt + g e_z)``; +g up at rest or in hover).
+    - ``angular_acceleration_radps2``: body dw/dt at the current state, rad/s^2.
+    - ``landed``: true while resting on the ground.
+    - ``nonfinite_inputs``: count of non-finite motor-command or wind components
+      replaced (by motor_speed_min_radps, or zero wind) so far.
+    """
+
+    __slots__ = (
+        "params",
+        "landed",
+        "nonfinite_inputs",
+        "_px", "_py", "_pz",
+        "_vx", "_vy", "_vz",
+        "_qw", "_qx", "_qy", "_qz",
+        "_wx", "_wy", "_wz",
+        "_m1", "_m2", "_m3", "_m4",
+        "_wind",
+        "_k",
+        "_lag_dt", "_lag_half",
+    )
+
+    def __init__(
+        self,
+        params: QuadrotorParams,
+        *,
+        position_m: Sequence[float] = (0.0, 0.0, 0.0),
+        yaw_rad: float = 0.0,
+        roll_rad: float = 0.0,
+        pitch_rad: float = 0.0,
+        velocity_mps: Sequence[float] = (0.0, 0.0, 0.0),
+        rates_radps: Sequence[float] = (0.0, 0.0, 0.0),
+        motor_speeds_radps: Sequence[float] | None = None,
+    ) -> None:
+        """Start at a pose. At ``z <= 0`` the vehicle starts landed (at rest, level, at
+        ``z = 0``, roll/pitch/velocity/rates ignored). ``motor_speeds_radps`` defaults to
+        idle on the ground and to the hover speed in the air (a trimmed start)."""
+        self.params = params
+        self.nonfinite_inputs = 0
+        jx, jy, jz = params.inertia_kgm2
+        dx, dy, dz = params.drag_coeff_Ns_per_m
+        # Constants unpacked once into a tuple so step() reads them as locals.
+        self._k = (
+            params.thrust_coeff_N_per_radps2,
+            params.arm_length_m * _SQRT1_2,
+            params.torque_coeff_m,
+            params.rotor_inertia_kgm2,
+            1.0 / params.mass_kg,
+            params.gravity_mps2,
+            dx, dy, dz,
+            jx, jy, jz,
+            params.motor_speed_min_radps,
+            params.motor_speed_max_radps,
+            params.mass_kg * params.gravity_mps2,
+        )
+        self._lag_dt = -1.0
+        self._lag_half = 0.0
+        self._wind: Vec3 = (0.0, 0.0, 0.0)
+
+        x, y, z = (float(c) for c in position_m)
+        self._px, self._py = x, y
+        self.landed = z <= 0.0
+        if self.landed:
+            self._pz = 0.0
+            self._set_rest(float(yaw_rad))
+        else:
+            self._pz = z
+            cr, sr = math.cos(0.5 * roll_rad), math.sin(0.5 * roll_rad)
+            cp, sp = math.cos(0.5 * pitch_rad), math.sin(0.5 * pitch_rad)
+            cy, sy = math.cos(0.5 * yaw_rad), math.sin(0.5 * yaw_rad)
+            self._qw = cr * cp * cy + sr * sp * sy
+            self._qx = sr * cp * cy - cr * sp * sy
+            self._qy = cr * sp * cy + sr * cp * sy
+            self._qz = cr * cp * sy - sr * sp * cy
+            self._vx, self._vy, self._vz = (float(c) for c in velocity_mps)
+            self._wx, self._wy, self._wz = (float(c) for c in rates_radps)
+        if motor_speeds_radps is None:
+            w0 = params.motor_speed_min_radps if self.landed else params.hover_motor_speed_radps
+            speeds = (w0, w0, w0, w0)
+        else:
+            lo, hi = params.motor_speed_min_radps, params.motor_speed_max_radps
+            speeds = tuple(min(max(float(w), lo), hi) for w in motor_speeds_radps)
+            if len(speeds) != 4:
+                raise ValueError("motor_speeds_radps needs 4 values")
+        self._m1, self._m2, self._m3, self._m4 = speeds
+
+    # ------------------------------------------------------------------ state access
+
+    @property
+    def position_m(self) -> Vec3:
+        return (self._px, self._py, self._pz)
+
+    @property
+    def velocity_mps(self) -> Vec3:
+        return (self._vx, self._vy, self._vz)
+
+    @property
+    def quaternion_wxyz(self) -> Quat:
+        return (self._qw, self._qx, self._qy, self._qz)
+
+    @property
+    def rates_radps(self) -> Vec3:
+        return (self._wx, self._wy, self._wz)
+
+    @property
+    def motor_speeds_radps(self) -> Vec4:
+        return (self._m1, self._m2, self._m3, self._m4)
+
+    def rpy_rad(self) -> Vec3:
+        """ZYX Euler angles (roll phi, pitch theta, yaw psi) in rad."""
+        w, x, y, z = self._qw, self._qx, self._qy, self._qz
+        sinp = 2.0 * (w * y - z * x)
+        sinp = 1.0 if sinp > 1.0 else (-1.0 if sinp < -1.0 else sinp)
+        return (
+            math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y)),
+            math.asin(sinp),
+            math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)),
+        )
+
+    def _derivatives(self) -> tuple[Vec3, Vec3]:
+        """(dv/dt world, dw/dt body) at the current state, motor speeds and last wind."""
+        if self.landed:
+            return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        thrust, tx, ty, tz, hr = self._motor_wrench(self._m1, self._m2, self._m3, self._m4)
+        d = _rigid_body_derivative(
+            self._k, self._vx, self._vy, self._vz, self._qw, self._qx, self._qy, self._qz,
+            self._wx, self._wy, self._wz, thrust, tx, ty, tz, hr, *self._wind,
+        )
+        return (d[0], d[1], d[2]), (d[7], d[8], d[9])
+
+    @property
+    def acceleration_mps2(self) -> Vec3:
+        """Total acceleration dv/dt (world ENU, m/s^2), not the specific force."""
+        return self._derivatives()[0]
+
+    @property
+    def angular_acceleration_radps2(self) -> Vec3:
+        """Body angular acceleration dw/dt (FLU, rad/s^2)."""
+        return self._derivatives()[1]
+
+    @property
+    def specific_force_body_mps2(self) -> Vec3:
+        """Ideal accelerometer reading in body FLU: R^T (dv/dt + g e_z)."""
+        ax, ay, az = self.acceleration_mps2
+        az += self.params.gravity_mps2
+        w, x, y, z = self._qw, self._qx, self._qy, self._qz
+        # R^T a, with R the body-to-world rotation of q.
+        return (
+            (1.0 - 2.0 * (y * y + z * z)) * ax + 2.0 * (x * y + w * z) * ay + 2.0 * (x * z - w * y) * az,
+            2.0 * (x * y - w * z) * ax + (1.0 - 2.0 * (x * x + z * z)) * ay + 2.0 * (y * z + w * x) * az,
+            2.0 * (x * z + w * y) * ax + 2.0 * (y * z - w * x) * ay + (1.0 - 2.0 * (x * x + y * y)) * az,
+        )
+
+    def snapshot(self) -> QuadrotorState:
+        """Immutable copy of the whole state."""
+        return QuadrotorState(
+            position_m=self.position_m,
+            velocity_mps=self.velocity_mps,
+            quaternion_wxyz=self.quaternion_wxyz,
+            rates_radps=self.rates_radps,
+            motor_speeds_radps=self.motor_speeds_radps,
+            rpy_rad=self.rpy_rad(),
+            acceleration_mps2=self.acceleration_mps2,
+            specific_force_body_mps2=self.specific_force_body_mps2,
+            landed=self.landed,
+        )
+
+    # ------------------------------------------------------------------ dynamics
+
+    def _motor_wrench(self, w1: float, w2: float, w3: float, w4: float) -> tuple[float, float, float, float, float]:
+        """(T, tau_x, tau_y, tau_z, J_r Omega_r) of four rotor speeds (allocation_matrix)."""
+        kf, d, km, jr = self._k[0], self._k[1], self._k[2], self._k[3]
+        f1, f2, f3, f4 = kf * w1 * w1, kf * w2 * w2, kf * w3 * w3, kf * w4 * w4
+        return (
+            f1 + f2 + f3 + f4,
+            d * (-f1 + f2 + f3 - f4),
+            d * (-f1 + f2 - f3 + f4),
+            km * (-f1 - f2 + f3 + f4),
+            jr * (w1 + w2 - w3 - w4),
+        )
+
+    def _set_rest(self, yaw_rad: float) -> None:
+        """At rest on the ground: level, zero velocity and rates, yaw kept."""
+        self._vx = self._vy = self._vz = 0.0
+        self._wx = self._wy = self._wz = 0.0
+        self._qw, self._qx, self._qy, self._qz = math.cos(0.5 * yaw_rad), 0.0, 0.0, math.sin(0.5 * yaw_rad)
+
+    def step(
+        self,
+        dt_s: float,
+        motor_cmd_radps: Sequence[float],
+        wind_mps: Sequence[float] = (0.0, 0.0, 0.0),
+    ) -> None:
+        """Advance one fixed RK4 step of ``dt_s`` seconds, holding the motor speed
+        commands (rad/s, motors 1-4) and the wind velocity (world ENU, m/s)."""
+        if not (dt_s > 0.0 and _isfinite(dt_s)):
+            raise ValueError(f"dt_s must be finite and > 0, got {dt_s!r}")
+        k = self._k
+        w_min, w_max = k[12], k[13]
+
+        # Commands: non-finite -> idle (never propagate NaN), then clip to the motor range.
+        u1, u2, u3, u4 = motor_cmd_radps
+        bad = 0
+        if _isfinite(u1):
+            u1 = w_min if u1 < w_min else (w_max if u1 > w_max else float(u1))
+        else:
+            u1, bad = w_min, bad + 1
+        if _isfinite(u2):
+            u2 = w_min if u2 < w_min else (w_max if u2 > w_max else float(u2))
+        else:
+            u2, bad = w_min, bad + 1
+        if _isfinite(u3):
+            u3 = w_min if u3 < w_min else (w_max if u3 > w_max else float(u3))
+        else:
+            u3, bad = w_min, bad + 1
+        if _isfinite(u4):
+            u4 = w_min if u4 < w_min else (w_max if u4 > w_max else float(u4))
+        else:
+            u4, bad = w_min, bad + 1
+        ex, ey, ez = wind_mps
+        if not (_isfinite(ex) and _isfinite(ey) and _isfinite(ez)):
+            bad += (not _isfinite(ex)) + (not _isfinite(ey)) + (not _isfinite(ez))
+            ex = ex if _isfinite(ex) else 0.0
+            ey = ey if _isfinite(ey) else 0.0
+            ez = ez if _isfinite(ez) else 0.0
+        if bad:
+            self.nonfinite_inputs += bad
+        self._wind = (ex, ey, ez)
+
+        # Exact motor lag at the RK4 stage times t, t + h/2, t + h.
+        if dt_s != self._lag_dt:
+            tau = self.params.motor_time_constant_s
+            self._lag_half = math.exp(-0.5 * dt_s / tau) if tau > 0.0 else 0.0
+            self._lag_dt = dt_s
+        a_half = self._lag_half
+        a_full = a_half * a_half
+        m1, m2, m3, m4 = self._m1, self._m2, self._m3, self._m4
+        e1, e2, e3, e4 = m1 - u1, m2 - u2, m3 - u3, m4 - u4
+        n1, n2, n3, n4 = u1 + e1 * a_full, u2 + e2 * a_full, u3 + e3 * a_full, u4 + e4 * a_full
+        self._m1, self._m2, self._m3, self._m4 = n1, n2, n3, n4
+
+        wrench = self._motor_wrench
+        t0, tx0, ty0, tz0, h0 = wrench(m1, m2, m3, m4)
+        t2, tx2, ty2, tz2, h2 = wrench(n1, n2, n3, n4)
+
+        if self.landed:
+            # Thrust is convex in the lag's exp(-t/tau), so its max over the step is at
+            # an end; if even that cannot beat weight (less any updraft drag), stay put.
+            if max(t0, t2) - k[14] + k[8] * ez <= 0.0:
+                return
+        t1, tx1, ty1, tz1, h1 = wrench(
+            u1 + e1 * a_half, u2 + e2 * a_half, u3 + e3 * a_half, u4 + e4 * a_half
+        )
+
+        # RK4 on (p, v, q, w); position's derivative is the stage velocity.
+        hh = 0.5 * dt_s
+        vx, vy, vz = self._vx, self._vy, self._vz
+        qw, qx, qy, qz = self._qw, self._qx, self._qy, self._qz
+        p, q, r = self._wx, self._wy, self._wz
+        f = _rigid_body_derivative
+
+        a1 = f(k, vx, vy, vz, qw, qx, qy, qz, p, q, r, t0, tx0, ty0, tz0, h0, ex, ey, ez)
+        sv1x, sv1y, sv1z = vx + hh * a1[0], vy + hh * a1[1], vz + hh * a1[2]
+        a2 = f(k, sv1x, sv1y, sv1z,
+               qw + hh * a1[3], qx + hh * a1[4], qy + hh * a1[5], qz + hh * a1[6],
+               p + hh * a1[7], q + hh * a1[8], r + hh * a1[9],
+               t1, tx1, ty1, tz1, h1, ex, ey, ez)
+        sv2x, sv2y, sv2z = vx + hh * a2[0], vy + hh * a2[1], vz + hh * a2[2]
+        a3 = f(k, sv2x, sv2y, sv2z,
+               qw + hh * a2[3], qx + hh * a2[4], qy + hh * a2[5], qz + hh * a2[6],
+               p + hh * a2[7], q + hh * a2[8], r + hh * a2[9],
+               t1, tx1, ty1, tz1, h1, ex, ey, ez)
+        sv3x, sv3y, sv3z = vx + dt_s * a3[0], vy + dt_s * a3[1], vz + dt_s * a3[2]
+        a4 = f(k, sv3x, sv3y, sv3z,
+               qw + dt_s * a3[3], qx + dt_s * a3[4], qy + dt_s * a3[5], qz + dt_s * a3[6],
+               p + dt_s * a3[7], q + dt_s * a3[8], r + dt_s * a3[9],
+               t2, tx2, ty2, tz2, h2, ex, ey, ez)
+
+        h6 = dt_s / 6.0
+        pz = self._pz + h6 * (vz + 2.0 * (sv1z + sv2z) + sv3z)
+        if pz <= 0.0:
+            # Touchdown (or a lift-off attempt that does not clear the ground): perfectly
+            # inelastic contact, the airframe comes to rest level with its yaw kept.
+            yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+            self._px += h6 * (vx + 2.0 * (sv1x + sv2x) + sv3x)
+            self._py += h6 * (vy + 2.0 * (sv1y + sv2y) + sv3y)
+            self._pz = 0.0
+            self._set_rest(yaw)
+            self.landed = True
+            return
+        self.landed = False
+        self._px += h6 * (vx + 2.0 * (sv1x + sv2x) + sv3x)
+        self._py += h6 * (vy + 2.0 * (sv1y + sv2y) + sv3y)
+        self._pz = pz
+        self._vx = vx + h6 * (a1[0] + 2.0 * (a2[0] + a3[0]) + a4[0])
+        self._vy = vy + h6 * (a1[1] + 2.0 * (a2[1] + a3[1]) + a4[1])
+        self._vz = vz + h6 * (a1[2] + 2.0 * (a2[2] + a3[2]) + a4[2])
+        qw += h6 * (a1[3] + 2.0 * (a2[3] + a3[3]) + a4[3])
+        qx += h6 * (a1[4] + 2.0 * (a2[4] + a3[4]) + a4[4])
+        qy += h6 * (a1[5] + 2.0 * (a2[5] + a3[5]) + a4[5])
+        qz += h6 * (a1[6] + 2.0 * (a2[6] + a3[6]) + a4[6])
+        # RK4 does not preserve |q| = 1; project back (does not change the order).
+        inv = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        self._qw, self._qx, self._qy, self._qz = qw * inv, qx * inv, qy * inv, qz * inv
+        self._wx = p + h6 * (a1[7] + 2.0 * (a2[7] + a3[7]) + a4[7])
+        self._wy = q + h6 * (a1[8] + 2.0 * (a2[8] + a3[8]) + a4[8])
+        self._wz = r + h6 * (a1[9] + 2.0 * (a2[9] + a3[9]) + a4[9])
+
+
+def _rigid_body_derivative(
+    k: tuple[float, ...],
+    vx: float, vy: float, vz: float,
+    qw: float, qx: float, qy: float, qz: float,
+    p: float, q: float, r: float,
+    thrust: float, tx: float, ty: float, tz: float, hr: float,
+    ex: float, ey: float, ez: float,
+) -> tuple[float, float, float, float, float, float, float, float, float, float]:
+    """(dv/dt, dq/dt, dw/dt) of eq. 2-3: world acceleration, quaternion rate, body
+    angular acceleration, for thrust T, body torques, rotor momentum hr = J_r Omega_r
+    and wind (ex, ey, ez)."""
+    inv_m, g, dx, dy, dz, jx, jy, jz = k[4], k[5], k[6], k[7], k[8], k[9], k[10], k[11]
+    # Thrust acts along body z: the third column of R(q) (the paper's T R_b^e).
+    return (
+        (2.0 * (qx * qz + qw * qy) * thrust - dx * (vx - ex)) * inv_m,
+        (2.0 * (qy * qz - qw * qx) * thrust - dy * (vy - ey)) * inv_m,
+        ((1.0 - 2.0 * (qx * qx + qy * qy)) * thrust - dz * (vz - ez)) * inv_m - g,
+        # dq/dt = 0.5 q (x) [0, p, q, r]
+        0.5 * (-qx * p - qy * q - qz * r),
+        0.5 * (qw * p + qy * r - qz * q),
+        0.5 * (qw * q - qx * r + qz * p),
+        0.5 * (qw * r + qx * q - qy * p),
+        # J dw/dt = M - w x J w - w x [0, 0, J_r Omega_r]
+        (tx + (jy - jz) * q * r - q * hr) / jx,
+        (ty + (jz - jx) * r * p + p * hr) / jy,
+        (tz + (jx - jy) * p * q) / jz,
+    )
