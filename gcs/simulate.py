@@ -123,12 +123,14 @@ def simulate(
     design: FuzzyDesign | None = None,
 ) -> SimResult:
     """Run the scenario of ``cfg`` to its end (done, aborted or timed out)."""
-    wall0 = time.perf_counter()
     seed = cfg.sim.seed if seed is None else seed
     ss = np.random.SeedSequence(seed)
     n_uav = len(cfg.team.followers)
     rng_mocap, *rng_rest = (np.random.default_rng(s) for s in ss.spawn(1 + 2 * n_uav))
     design = design or design_for(cfg)
+    # The real-time factor is the simulation's own: the LMI synthesis before it is a
+    # one-off measured on its own (``tandem gains``, ``tandem bench``).
+    wall0 = time.perf_counter()
 
     station = Station(cfg)
     path = station.path

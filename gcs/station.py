@@ -139,9 +139,11 @@ class Station:
                 kf=sp.kf,
                 kp=sp.kp,
                 ki=sp.ki,
-                u_min_mps=-u.speed_max_mps,
+                # Forward only: pure pursuit steers a car that drives forwards.
+                u_min_mps=0.0,
                 u_max_mps=u.speed_max_mps,
                 k_s_per_s=sp.along_track_gain_per_s,
+                along_track_max_mps=sp.along_track_max_mps,
             )
         )
         e = cfg.estimation

@@ -21,6 +21,7 @@ import dataclasses
 import itertools
 import math
 import time
+import warnings
 from collections.abc import Sequence
 
 import numpy as np
@@ -264,6 +265,21 @@ def verify_design(
         raise fail("lambda_min(Q)", f"{lambda_min_q:+.3g} <= 0")
 
     a_mat, b_mat = model.vertices()
+    # Poles before LMIs: a passing eq. 19 LMI implies them, so checked after it they could
+    # never fail; checked first they give the plainer message for a wrong gain set.
+    poles = np.empty((N_RULES, N_STATES), dtype=complex)
+    for i in range(N_RULES):
+        eig = np.linalg.eigvals(a_mat[i] + b_mat[i] @ k_mat[i])
+        poles[i] = eig[np.lexsort((eig.imag, eig.real))]
+        if theorem == 2:
+            worst = float(np.max(eig.real))
+            if not worst < 0.0:
+                raise fail(f"closed-loop poles vertex {i}", f"max real part {worst:+.3g} >= 0")
+        else:
+            dist = float(np.max(np.abs(eig + disk_q)))
+            if not dist < disk_r:
+                raise fail(f"closed-loop poles vertex {i}", f"|s + q| = {dist:.6g} >= r = {disk_r:g}")
+
     y_mat = k_mat @ q_mat
     min_margin = math.inf
     blocks = _lmi_blocks(a_mat, b_mat, q_mat, y_mat, theorem=theorem, disk_q=disk_q, disk_r=disk_r)
@@ -279,18 +295,6 @@ def verify_design(
         if y_norm > gain_bound * (1.0 + 1e-6) + 1e-9:
             raise fail(f"gain bound vertex {i}", f"||Y_i|| {y_norm:.6g} > {gain_bound:g}")
 
-    poles = np.empty((N_RULES, N_STATES), dtype=complex)
-    for i in range(N_RULES):
-        eig = np.linalg.eigvals(a_mat[i] + b_mat[i] @ k_mat[i])
-        poles[i] = eig[np.lexsort((eig.imag, eig.real))]
-        if theorem == 2:
-            worst = float(np.max(eig.real))
-            if not worst < 0.0:
-                raise fail(f"closed-loop poles vertex {i}", f"max real part {worst:+.3g} >= 0")
-        else:
-            dist = float(np.max(np.abs(eig + disk_q)))
-            if not dist < disk_r:
-                raise fail(f"closed-loop poles vertex {i}", f"|s + q| = {dist:.6g} >= r = {disk_r:g}")
     return Verification(
         min_lmi_margin=float(min_margin),
         lambda_min_Q=lambda_min_q,
@@ -330,7 +334,8 @@ def synthesize(
     ``kappa <= gain_bound`` bounds the gains (``||K_i|| <= ||Y_i|| <= kappa`` since Q >= I),
     and kappa is minimised: the smallest gains that meet the design. The disk is
     centred at (-disk_q, 0) with radius disk_r (eq. 18); Theorem 2 does not use it but the
-    poles are still reported against it.
+    poles are still reported against it. Theorem 2 alone asks only for stability, so
+    smallest gains leave its poles just left of the imaginary axis: use 3 or 4 to fly.
 
     Rules with identical vertex systems (here ``i`` and ``i ^ 4``, since ``r`` does not
     enter A) get one shared Y: the problem is invariant under swapping such rules and
@@ -395,7 +400,11 @@ def synthesize(
     # same answer comes ~40 % sooner.
     options = {"chordal_decomposition_enable": False} if solver.upper() == "CLARABEL" else {}
     try:
-        problem.solve(solver=solver, **options)
+        # cvxpy warns "Solution may be inaccurate" for optimal_inaccurate; that status is
+        # a failure here and is reported as one, so the warning would only be noise.
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)
+            problem.solve(solver=solver, **options)
         status = str(problem.status)
     except (cp.error.SolverError, ValueError, ArithmeticError) as exc:
         # Clarabel ends a clearly infeasible design (e.g. a disk far beyond the gain bound)

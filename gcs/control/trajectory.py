@@ -108,7 +108,7 @@ def _as_waypoints(waypoints_m: Sequence[Sequence[float]] | np.ndarray) -> np.nda
     except (TypeError, ValueError) as exc:
         raise ValueError(f"waypoints must be a sequence of (x, y) numbers: {exc}") from None
     if pts.ndim == 0 or len(pts) < 2:
-        raise ValueError(f"a path needs at least 2 waypoints, got {pts.size and len(pts)}")
+        raise ValueError(f"a path needs at least 2 waypoints, got {0 if pts.ndim == 0 else len(pts)}")
     if pts.ndim != 2 or pts.shape[1] != 2:
         raise ValueError(f"waypoints must have shape (n, 2), got {pts.shape}")
     if not np.all(np.isfinite(pts)):
@@ -253,7 +253,8 @@ class Path:
             r, u_end = _spline(pts, smoothing)
             # Arc length of the smooth curve from a fine polyline, then invert s(u) to
             # place the output vertices uniformly in arc length.
-            u_fine = np.linspace(0.0, u_end, 16 * (pts.shape[0] - 1) + 8 * math.ceil(u_end / spacing_m))
+            chords_m = float(np.sum(np.hypot(*np.diff(pts, axis=0).T)))
+            u_fine = np.linspace(0.0, u_end, 16 * (pts.shape[0] - 1) + 8 * math.ceil(chords_m / spacing_m))
             p_fine = r(u_fine)
             s_fine = np.concatenate(([0.0], np.cumsum(np.hypot(*np.diff(p_fine, axis=0).T))))
             n = max(3, math.ceil(s_fine[-1] / spacing_m) + 1)

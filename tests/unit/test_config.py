@@ -38,7 +38,7 @@ def _replace(old: str, new: str) -> str:
         ("wheelbase_m = 0.256", "wheelbase_m = \"long\"", "ugv.wheelbase_m", "got `str`"),
         ("wheelbase_m = 0.256", "wheelbase_mm = 256.0", "ugv.wheelbase_mm", "unknown field"),
         ("gcs_hz = 100.0", "# gcs_hz removed", "rates.gcs_hz", "missing required field"),
-        ("disk_q = 16.0", "disk_q = 10.0", "uav.attitude", "disk_q must exceed disk_r"),
+        ("disk_q = 25.0", "disk_q = 10.0", "uav.attitude", "disk_q must exceed disk_r"),
         ("gcs_hz = 100.0", "gcs_hz = 120.0", "rates", "whole multiple of gcs_hz"),
         ("mode = \"eq5\"", "mode = \"ahead\"", "team.followers[0].mode", "Invalid enum value"),
         ("dropout_probability = 0.01", "dropout_probability = 1.5", "mocap.dropout_probability", "<= 1"),

@@ -158,17 +158,29 @@ def test_optimal_inaccurate_is_a_failure(model: TSFuzzyModel) -> None:
 
 def test_verification_rejects_a_wrong_solution(design: FuzzyDesign) -> None:
     common = dict(theorem=4, disk_q=DISK_Q, disk_r=DISK_R, gain_bound=GAIN_BOUND, margin=1e-3)
+    # Flipped gains: unstable vertex loops.
     with pytest.raises(InfeasibleDesign) as info:
         verify_design(design.model, Q=design.Q, gains=-design.gains, **common)
-    assert info.value.condition.startswith("LMI eq. 17")
+    assert info.value.condition == "closed-loop poles vertex 0"
     assert info.value.status == "verification_failed"
-    # A small perturbation of one vertex gain breaks that vertex's disk LMI (eq. 19).
+    # 5 % more gain on one vertex: its poles stay in the disk, but Q no longer certifies it.
     nudged = design.gains.copy()
-    nudged[3] *= 0.9
-    with pytest.raises(InfeasibleDesign, match=r"verification: LMI eq\. 1[79]"):
+    nudged[3] *= 1.05
+    with pytest.raises(InfeasibleDesign, match=r"^verification: LMI eq\. 19 vertex 3 max eigenvalue"):
         verify_design(design.model, Q=design.Q, gains=nudged, **common)
+    # The right gains against a disk they were not designed for.
+    with pytest.raises(InfeasibleDesign, match=r"closed-loop poles vertex \d \|s \+ q\| = [\d.]+ >= r = 4"):
+        verify_design(design.model, Q=design.Q, gains=design.gains, **(common | dict(disk_r=4.0)))
+    # Theorem 2 asks only for the open left half plane.
+    with pytest.raises(InfeasibleDesign, match=r"closed-loop poles vertex 0 max real part \+"):
+        verify_design(design.model, Q=design.Q, gains=-design.gains, **(common | dict(theorem=2)))
     with pytest.raises(InfeasibleDesign, match=r"lambda_min\(Q\)"):
         verify_design(design.model, Q=-design.Q, gains=design.gains, **common)
+    with pytest.raises(InfeasibleDesign, match=r"gain bound vertex"):
+        verify_design(design.model, Q=design.Q, gains=design.gains, **(common | dict(gain_bound=10.0)))
+    # A margin the solution does not have.
+    with pytest.raises(InfeasibleDesign, match=r"max eigenvalue .* > -margin/2"):
+        verify_design(design.model, Q=design.Q, gains=design.gains, **(common | dict(margin=1.0)))
 
 
 @pytest.mark.parametrize(("theorem", "n_lmis"), [(2, 8 + 28), (3, 8)])

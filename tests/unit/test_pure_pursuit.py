@@ -84,7 +84,8 @@ def test_far_from_the_path_aims_at_the_closest_point() -> None:
     pp = PurePursuit(_fixed_lookahead(0.3), _straight())
     cmd = pp.update(0.0, x_m=2.0, y_m=-1.0, yaw_rad=0.0, speed_mps=0.5)
     assert (cmd.target_x_m, cmd.target_y_m) == pytest.approx((2.0, 0.0))
-    assert cmd.steer_rad == 0.5
+    # Eq. 22 with the 1 m distance to that point and alpha = 90 deg: an arc of radius 0.5 m.
+    assert cmd.steer_rad == pytest.approx(math.atan(2 * L * 1.0 / 1.0))
 
 
 def test_target_behind_turns_hard_towards_it() -> None:
@@ -110,9 +111,9 @@ def test_near_the_end_the_target_lies_on_the_extended_tangent() -> None:
         along = dx * math.cos(heading) + dy * math.sin(heading)
         across = -dx * math.sin(heading) + dy * math.cos(heading)
         assert along > 0.2  # beyond the end...
-        assert across == pytest.approx(0.0, abs=1e-9)  # ...on the final tangent
+        assert across == pytest.approx(0.0, abs=1e-5)  # ...on the final tangent (last 1 cm chord)
         assert math.hypot(cmd.target_x_m - car[0], cmd.target_y_m - car[1]) == pytest.approx(0.4)
-    assert cmd.steer_rad == pytest.approx(0.0, abs=1e-9)  # on the extension, aligned: straight
+    assert cmd.steer_rad == pytest.approx(0.0, abs=1e-4)  # on the extension, aligned: straight
 
 
 def test_non_finite_input_gives_zero_steer_and_keeps_working() -> None:

@@ -42,6 +42,11 @@ def test_default_params_hover_near_half_thrust_and_thrust_to_weight_two():
     assert P.inertia_kgm2 == (0.0110, 0.0120, 0.0210)
 
 
+def test_params_accept_lists_and_stay_hashable():
+    params = QuadrotorParams(inertia_kgm2=[0.0110, 0.0120, 0.0210], drag_coeff_Ns_per_m=[0.2, 0.2, 0.3])
+    assert params == P and hash(params) == hash(P)
+
+
 @pytest.mark.parametrize(
     "change",
     [
@@ -168,6 +173,8 @@ def test_positive_roll_lifts_left_side_and_accelerates_right(yaw_rad, axis, sign
     assert acc[axis] == pytest.approx(sign * thrust * math.sin(phi) / P.mass_kg, rel=1e-9)
     assert abs(acc[1 - axis]) < 1e-12
     assert acc[2] == pytest.approx(thrust * math.cos(phi) / P.mass_kg - 9.81, rel=1e-9)
+    # The accelerometer sees only thrust (drag is zero at rest), along body z.
+    assert quad.specific_force_body_mps2 == pytest.approx((0.0, 0.0, thrust / P.mass_kg), abs=1e-12)
     run(quad, HOVER4, 0.1, dt_s=0.001)
     v = quad.velocity_mps
     assert sign * v[axis] == pytest.approx(0.1 * thrust * math.sin(phi) / P.mass_kg, rel=0.02)

@@ -46,7 +46,8 @@ gives, for roll, ``(J_r / J_x)(-w_1 - w_2 + w_3 + w_4) q``: exactly eq. 3's
 ``(J_rz / J_x)(-w_1 + w_2 - w_3 + w_4) theta_dot`` once the paper's sequential numbering
 (odd rotors CCW) is mapped onto PX4's (CCW rotors are 1 and 2 here); the pitch term
 has the opposite sign, as in eq. 3. The reaction torque of rotor *acceleration*
-(``J_r dw_i/dt`` about z) is neglected, as in eq. 3.
+(``J_r dw_i/dt`` about z) is neglected, as in eq. 3. Eq. 3 is written with Euler
+rates; here the body rates are used, which is the exact form (equal near level).
 
 Integration: one fixed RK4 step, inputs (motor command, wind) held over the step. The
 motor lag is solved exactly (``w(t) = u + (w_0 - u) exp(-t / tau)``) and evaluated at
@@ -120,6 +121,9 @@ class QuadrotorParams:
     gravity_mps2: float = 9.81
 
     def __post_init__(self) -> None:
+        # Accept any 3-sequence (config lists) but store hashable float tuples.
+        for name in ("inertia_kgm2", "drag_coeff_Ns_per_m"):
+            object.__setattr__(self, name, tuple(float(v) for v in getattr(self, name)))
         checks = (
             (self.mass_kg > 0.0, "mass_kg must be > 0"),
             (len(self.inertia_kgm2) == 3 and all(j > 0.0 for j in self.inertia_kgm2),
@@ -452,7 +456,9 @@ class Quadrotor:
 
     # ------------------------------------------------------------------ dynamics
 
-    def _motor_wrench(self, w1: float, w2: float, w3: float, w4: float) -> tuple[float, float, float, float, float]:
+    def _motor_wrench(
+        self, w1: float, w2: float, w3: float, w4: float
+    ) -> tuple[float, float, float, float, float]:
         """(T, tau_x, tau_y, tau_z, J_r Omega_r) of four rotor speeds (allocation_matrix)."""
         kf, d, km, jr = self._k[0], self._k[1], self._k[2], self._k[3]
         f1, f2, f3, f4 = kf * w1 * w1, kf * w2 * w2, kf * w3 * w3, kf * w4 * w4
@@ -477,7 +483,8 @@ class Quadrotor:
         wind_mps: Sequence[float] = (0.0, 0.0, 0.0),
     ) -> None:
         """Advance one fixed RK4 step of ``dt_s`` seconds, holding the motor speed
-        commands (rad/s, motors 1-4) and the wind velocity (world ENU, m/s)."""
+        commands (rad/s, motors 1-4, clipped to the motor range; non-finite -> idle) and
+        the wind, i.e. the air's velocity (world ENU, m/s: (3, 0, 0) blows towards +x)."""
         if not (dt_s > 0.0 and _isfinite(dt_s)):
             raise ValueError(f"dt_s must be finite and > 0, got {dt_s!r}")
         k = self._k

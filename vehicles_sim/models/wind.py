@@ -43,9 +43,13 @@ class WindParams:
     """Correlation time tau of the gusts."""
 
     def __post_init__(self) -> None:
+        # Accept any 3-sequence (config lists) but store hashable float tuples.
+        for name in ("mean_mps", "gust_std_mps"):
+            object.__setattr__(self, name, tuple(float(v) for v in getattr(self, name)))
         if len(self.mean_mps) != 3 or not all(math.isfinite(m) for m in self.mean_mps):
             raise ValueError("mean_mps must be three finite values")
-        if len(self.gust_std_mps) != 3 or not all(math.isfinite(s) and s >= 0.0 for s in self.gust_std_mps):
+        std = self.gust_std_mps
+        if len(std) != 3 or not all(math.isfinite(s) and s >= 0.0 for s in std):
             raise ValueError("gust_std_mps must be three finite values >= 0")
         if not (self.gust_time_constant_s > 0.0 and math.isfinite(self.gust_time_constant_s)):
             raise ValueError("gust_time_constant_s must be finite and > 0")
