@@ -178,6 +178,11 @@ class Uav(_S):
 
 class Follower(_S):
     name: Name
+    sysid: Annotated[int, msgspec.Meta(ge=1, le=254)]
+    """MAVLink system id of this UAV's autopilot."""
+    mavlink: Annotated[str, msgspec.Meta(pattern=r"^(udp|udpout|udpin|tcp|serial):.+$")]
+    """Where the GCS reaches the autopilot, e.g. ``udp:127.0.0.1:14580`` (the simulated
+    autopilot listens there) or ``serial:/dev/ttyACM0:921600``."""
     mode: Literal["eq5", "offset"]
     """eq5: distance L from the leader along the leader->follower line (eq. 5);
     offset: a fixed offset in the leader's body frame."""
@@ -197,6 +202,9 @@ class Team(_S):
         names = [f.name for f in self.followers]
         if len(set(names)) != len(names):
             raise ValueError(f"followers: names must be unique, got {names}")
+        ids = [f.sysid for f in self.followers]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"followers: sysids must be unique, got {ids}")
 
 
 class Mission(_S):
@@ -238,6 +246,51 @@ class Wind(_S):
     gust_time_constant_s: Pos
 
 
+class Zenoh(_S):
+    """Zenoh endpoints. The GCS listens on ``gcs_listen``; every other node listens on
+    ``node_listen`` and connects to ``connect`` (peers then mesh through gossip)."""
+
+    mode: Literal["peer", "client"]
+    gcs_listen: list[str]
+    node_listen: list[str]
+    connect: list[str]
+    multicast_scouting: bool
+
+
+class Mavlink(_S):
+    gcs_sysid: Annotated[int, msgspec.Meta(ge=1, le=255)]
+    gcs_compid: Annotated[int, msgspec.Meta(ge=1, le=255)]
+    signing_key_hex: Annotated[str, msgspec.Meta(pattern=r"^([0-9a-fA-F]{64})?$")]
+    """32-byte MAVLink 2 signing key as hex; empty: unsigned."""
+    heartbeat_timeout_s: Pos
+    command_timeout_s: Pos
+    command_retries: Annotated[int, msgspec.Meta(ge=0, le=10)]
+    setpoint_mode: Literal["attitude", "position"]
+    """attitude: SET_ATTITUDE_TARGET from the GCS's position PID (the paper's split);
+    position: SET_POSITION_TARGET_LOCAL_NED for stock autopilots' own position loop."""
+    vision_hz: Annotated[float, msgspec.Meta(ge=1, le=200)]
+    """Rate of VISION_POSITION_ESTIMATE forwarded to each autopilot."""
+
+
+class Viewer(_S):
+    enabled: bool
+    host: str
+    port: Annotated[int, msgspec.Meta(ge=0, le=65535)]
+    controls: Literal["auto", "on", "off"]
+    """Start/Land/Stop buttons; auto: on only when bound to loopback."""
+
+
+class SimUav(_S):
+    telemetry_hz: dict[str, Annotated[float, msgspec.Meta(ge=0, le=500)]]
+    """Default stream rates by MAVLink message name (SET_MESSAGE_INTERVAL changes them)."""
+    params: dict[str, float]
+    """PX4 parameter overrides for the simulated autopilot, by PX4 name."""
+
+
+class SimUgv(_S):
+    state_hz: Annotated[float, msgspec.Meta(ge=1, le=500)]
+
+
 class Sim(_S):
     seed: int
     plant_mass_scale: Annotated[float, msgspec.Meta(ge=0.5, le=2)]
@@ -245,6 +298,8 @@ class Sim(_S):
     plant_inertia_scale: Annotated[float, msgspec.Meta(ge=0.5, le=2)]
     imu_rate_noise_radps: NonNeg
     imu_attitude_noise_rad: NonNeg
+    uav: SimUav
+    ugv: SimUgv
 
 
 class Config(_S):
@@ -259,6 +314,9 @@ class Config(_S):
     mocap: Mocap
     wind: Wind
     sim: Sim
+    zenoh: Zenoh
+    mavlink: Mavlink
+    viewer: Viewer
 
 
 _PATH_RE = re.compile(r"^(?P<reason>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.S)

@@ -75,9 +75,9 @@ def test_same_seed_same_metrics_other_seed_differs(default_run):
 
 def test_three_followers():
     followers = [
-        {"name": "uav1", "mode": "eq5", "distance_m": 0.3, "offset_m": [0.0, 0.0], "height_m": 1.0, "start_m": [-2.3, -0.2]},
-        {"name": "uav2", "mode": "offset", "distance_m": 0.0, "offset_m": [-0.2, 0.6], "height_m": 1.3, "start_m": [-2.2, 0.4]},
-        {"name": "uav3", "mode": "offset", "distance_m": 0.0, "offset_m": [-0.2, -0.6], "height_m": 1.6, "start_m": [-2.2, -0.8]},
+        {"name": "uav1", "sysid": 1, "mavlink": "udp:127.0.0.1:14580", "mode": "eq5", "distance_m": 0.3, "offset_m": [0.0, 0.0], "height_m": 1.0, "start_m": [-2.3, -0.2]},
+        {"name": "uav2", "sysid": 2, "mavlink": "udp:127.0.0.1:14581", "mode": "offset", "distance_m": 0.0, "offset_m": [-0.2, 0.6], "height_m": 1.3, "start_m": [-2.2, 0.4]},
+        {"name": "uav3", "sysid": 3, "mavlink": "udp:127.0.0.1:14582", "mode": "offset", "distance_m": 0.0, "offset_m": [-0.2, -0.6], "height_m": 1.6, "start_m": [-2.2, -0.8]},
     ]
     res = simulate(load_config(overrides={"team": {"followers": followers}}))
     assert res.completed, res.metrics["failsafes"]

@@ -1,0 +1,208 @@
+"""The Zenoh adapter: one session per process, typed publishers and subscriptions.
+
+Rules it keeps (ARCHITECTURE.md, and zenoh-python's own advice):
+
+- Every sample goes through a channel handler and is taken with ``try_recv`` from the
+  owner's loop; nothing runs inside a Zenoh callback, so nothing calls Zenoh from one.
+- Command topics publish with ``Priority.REAL_TIME``, ``express=True`` and
+  ``CongestionControl.DROP``; their receivers keep only the newest sample
+  (``RingChannel(1)``): a late command is worse than none.
+- Payloads are the schemas of :mod:`gcs.schemas`, decoded strictly. A payload that does
+  not decode (or has the wrong encoding) is dropped, counted, and logged at most every
+  few seconds; the node keeps running.
+- Each process holds a liveliness token ``tandem/<dep>/alive/<node>`` for as long as its
+  session is open.
+- Sessions open with explicit endpoints and multicast scouting off unless configured:
+  nothing binds beyond the configured addresses (127.0.0.1 in the simulated setup).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Generic, TypeVar
+
+import msgspec
+import zenoh
+
+from gcs import schemas
+from gcs.config import Config
+
+log = logging.getLogger("tandem.bus")
+
+M = TypeVar("M", bound=msgspec.Struct)
+
+# Malformed-payload warnings at most this often per subscription.
+_WARN_EVERY_S = 5.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class ZenohSettings:
+    mode: str = "peer"
+    listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
+    connect: tuple[str, ...] = ()
+    multicast_scouting: bool = False
+
+    def to_zenoh(self) -> zenoh.Config:
+        conf = zenoh.Config()
+        # insert_json5 takes JSON text, not Python values.
+        conf.insert_json5("mode", json.dumps(self.mode))
+        conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        return conf
+
+
+@dataclass
+class Subscription(Generic[M]):
+    """Samples of one key expression, decoded into ``schema``; poll with :meth:`drain`."""
+
+    key: str
+    schema: type[M]
+    _sub: object
+    received: int = 0
+    malformed: int = 0
+    _last_warn: float = field(default=-1e9, repr=False)
+
+    def drain(self) -> list[M]:
+        """Every sample waiting now, decoded, oldest first; malformed ones dropped."""
+        out: list[M] = []
+        expected = self.schema.encoding()  # type: ignore[attr-defined]
+        while True:
+            sample = self._sub.try_recv()  # type: ignore[attr-defined]
+            if sample is None:
+                return out
+            try:
+                enc = str(sample.encoding)
+                if enc != expected:
+                    raise ValueError(f"encoding {enc!r}, expected {expected!r}")
+                msg = schemas.decode(sample.payload.to_bytes(), self.schema)  # type: ignore[arg-type]
+            except (msgspec.DecodeError, msgspec.ValidationError, ValueError) as exc:
+                self.malformed += 1
+                now = time.monotonic()
+                if now - self._last_warn >= _WARN_EVERY_S:
+                    self._last_warn = now
+                    log.warning("dropped malformed sample on %s (%d so far): %s", sample.key_expr, self.malformed, exc)
+                continue
+            self.received += 1
+            out.append(msg)
+
+    def latest(self) -> M | None:
+        got = self.drain()
+        return got[-1] if got else None
+
+
+class Publisher(Generic[M]):
+    def __init__(self, pub: zenoh.Publisher, schema: type[M]) -> None:
+        self._pub = pub
+        self._encoding = zenoh.Encoding(schema.encoding())  # type: ignore[attr-defined]
+        self.schema = schema
+        self.sent = 0
+
+    def put(self, msg: M) -> None:
+        self._pub.put(schemas.encode(msg), encoding=self._encoding)  # type: ignore[arg-type]
+        self.sent += 1
+
+
+class AliveWatch:
+    """Liveliness of the nodes under a key expression (``tandem/<dep>/alive/*``)."""
+
+    def __init__(self, sub: object) -> None:
+        self._sub = sub
+        self._alive: set[str] = set()
+
+    def poll(self) -> set[str]:
+        while True:
+            s = self._sub.try_recv()  # type: ignore[attr-defined]
+            if s is None:
+                return self._alive
+            node = str(s.key_expr).rsplit("/", 1)[-1]
+            if s.kind == zenoh.SampleKind.PUT:
+                self._alive.add(node)
+            else:
+                self._alive.discard(node)
+
+    def is_alive(self, node: str) -> bool:
+        return node in self.poll()
+
+
+class Bus:
+    """One process's Zenoh session. A context manager: on exit every publisher,
+    subscriber and token is undeclared and the session closed."""
+
+    def __init__(self, settings: ZenohSettings, *, deployment: str, node: str) -> None:
+        self.settings = settings
+        self.keys = schemas.Keys(deployment)
+        self.node = node
+        self._session: zenoh.Session | None = None
+        self._entities: list[object] = []
+
+    def __enter__(self) -> Bus:
+        self._session = zenoh.open(self.settings.to_zenoh())
+        self._token = self._session.liveliness().declare_token(self.keys.alive(self.node))
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @property
+    def session(self) -> zenoh.Session:
+        if self._session is None:
+            raise RuntimeError("Bus is not open (use it as a context manager)")
+        return self._session
+
+    def close(self) -> None:
+        if self._session is None:
+            return
+        for e in reversed(self._entities):
+            try:
+                e.undeclare()  # type: ignore[attr-defined]
+            except zenoh.ZError:
+                pass
+        self._entities.clear()
+        try:
+            self._token.undeclare()
+        except zenoh.ZError:
+            pass
+        self._session.close()
+        self._session = None
+
+    def publisher(self, key: str, schema: type[M], *, command: bool = False) -> Publisher[M]:
+        """``command=True``: real-time priority, express, dropped under congestion."""
+        if command:
+            pub = self.session.declare_publisher(
+                key,
+                priority=zenoh.Priority.REAL_TIME,
+                express=True,
+                congestion_control=zenoh.CongestionControl.DROP,
+            )
+        else:
+            pub = self.session.declare_publisher(key, congestion_control=zenoh.CongestionControl.DROP)
+        self._entities.append(pub)
+        return Publisher(pub, schema)
+
+    def subscribe(self, key: str, schema: type[M], *, depth: int = 1) -> Subscription[M]:
+        """Keep the newest ``depth`` samples (``RingChannel``): older ones are overwritten."""
+        sub = self.session.declare_subscriber(key, zenoh.handlers.RingChannel(depth))
+        self._entities.append(sub)
+        return Subscription(key=key, schema=schema, _sub=sub)
+
+    def watch_alive(self, key: str | None = None) -> AliveWatch:
+        sub = self.session.liveliness().declare_subscriber(
+            key or self.keys.alive_all(), zenoh.handlers.FifoChannel(256), history=True
+        )
+        self._entities.append(sub)
+        return AliveWatch(sub)
+
+
+def zenoh_settings(cfg: Config, *, role: str) -> ZenohSettings:
+    """Session settings of a process: ``role='gcs'`` listens where the others connect;
+    any other role is a vehicle-side node."""
+    z = cfg.zenoh
+    if role == "gcs":
+        return ZenohSettings(mode=z.mode, listen=tuple(z.gcs_listen), connect=(), multicast_scouting=z.multicast_scouting)
+    return ZenohSettings(
+        mode=z.mode, listen=tuple(z.node_listen), connect=tuple(z.connect), multicast_scouting=z.multicast_scouting
+    )

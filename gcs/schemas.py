@@ -1,0 +1,148 @@
+"""Wire schemas of every Zenoh payload, in one module (ARCHITECTURE.md "Wire contracts").
+
+Each payload is a versioned msgspec struct, encoded as JSON with the encoding string
+``application/json;tandem.<Type>.v1``. Decoding is strict: unknown fields, missing
+fields, wrong types and non-finite numbers (JSON has none; msgspec writes them as null,
+which then fails the float check) are rejected. A receiver drops and counts such a
+payload and keeps running (see :class:`gcs.bus.Subscription`).
+
+Times are ``time.monotonic_ns()`` of the sending host (one clock for every process on
+a host); positions are ENU metres and quaternions ``(w, x, y, z)``.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, ClassVar
+
+import msgspec
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+NonNegInt = Annotated[int, msgspec.Meta(ge=0)]
+
+
+class _Msg(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
+    VERSION: ClassVar[int] = 1
+
+    @classmethod
+    def encoding(cls) -> str:
+        return f"application/json;tandem.{cls.__name__}.v{cls.VERSION}"
+
+
+class MocapPose(_Msg):
+    """One rigid body in one mocap frame: ``tandem/<dep>/mocap/<body>/pose``."""
+
+    t_ns: NonNegInt
+    """Mid-exposure time of the frame (monotonic ns)."""
+    seq: NonNegInt
+    """Frame number of the mocap system."""
+    body: str
+    position_m: Vec3
+    quaternion_wxyz: Quat
+    tracking_valid: bool
+
+
+class DriveCmd(_Msg):
+    """Speed and steering for the UGV: ``tandem/<dep>/<ugv>/cmd/drive``."""
+
+    t_ns: NonNegInt
+    seq: NonNegInt
+    speed_mps: float
+    """Commanded drive speed (the U_G of eq. 23)."""
+    steer_rad: float
+    """Front-wheel angle (the delta of eq. 22), positive turning left."""
+    valid_for_ms: Annotated[int, msgspec.Meta(ge=1, le=10_000)]
+    """The UGV brakes to rest when its newest command is older than this."""
+
+
+class UgvState(_Msg):
+    """The UGV's own report: ``tandem/<dep>/<ugv>/state``."""
+
+    t_ns: NonNegInt
+    seq: NonNegInt
+    speed_mps: float
+    """Measured (wheel encoder) speed."""
+    steer_rad: float
+    mode: str
+    """'drive' (following commands), 'stopped' (no fresh command: deadman)."""
+    faults: list[str] = []
+    commands_rejected: NonNegInt = 0
+    """Malformed or out-of-date commands the UGV dropped so far."""
+
+
+class Truth(_Msg):
+    """True state of a simulated vehicle: ``tandem/<dep>/sim/<vehicle>/truth``.
+
+    Simulation only: the mocap simulator samples it, the recorder scores against it.
+    """
+
+    t_ns: NonNegInt
+    seq: NonNegInt
+    vehicle: str
+    position_m: Vec3
+    quaternion_wxyz: Quat
+    velocity_mps: Vec3
+    rates_radps: Vec3
+    """Body (FLU) angular rates."""
+
+
+class GcsStatus(_Msg):
+    """The station's state for anyone watching: ``tandem/<dep>/gcs/status``."""
+
+    t_ns: NonNegInt
+    seq: NonNegInt
+    phase: str
+    links: dict[str, str]
+    """Per vehicle: 'ok', 'stale' or 'lost'."""
+    errors: list[str] = []
+    cycle_p99_us: float = 0.0
+
+
+SCHEMAS: tuple[type[_Msg], ...] = (MocapPose, DriveCmd, UgvState, Truth, GcsStatus)
+BY_ENCODING: dict[str, type[_Msg]] = {t.encoding(): t for t in SCHEMAS}
+
+_ENCODER = msgspec.json.Encoder()
+_DECODERS = {t: msgspec.json.Decoder(t) for t in SCHEMAS}
+
+
+def encode(msg: _Msg) -> bytes:
+    return _ENCODER.encode(msg)
+
+
+def decode(payload: bytes | memoryview, schema: type[_Msg]):
+    """Decode strictly; raises ``msgspec.ValidationError`` / ``msgspec.DecodeError``."""
+    return _DECODERS[schema].decode(payload)
+
+
+class Keys:
+    """Key expressions of one deployment: ``tandem/<deployment>/<name>/<channel>``."""
+
+    def __init__(self, deployment: str) -> None:
+        self.root = f"tandem/{deployment}"
+
+    def mocap_pose(self, body: str) -> str:
+        return f"{self.root}/mocap/{body}/pose"
+
+    def mocap_all(self) -> str:
+        return f"{self.root}/mocap/*/pose"
+
+    def drive(self, ugv: str) -> str:
+        return f"{self.root}/{ugv}/cmd/drive"
+
+    def ugv_state(self, ugv: str) -> str:
+        return f"{self.root}/{ugv}/state"
+
+    def truth(self, vehicle: str) -> str:
+        return f"{self.root}/sim/{vehicle}/truth"
+
+    def truth_all(self) -> str:
+        return f"{self.root}/sim/*/truth"
+
+    def gcs_status(self) -> str:
+        return f"{self.root}/gcs/status"
+
+    def alive(self, node: str) -> str:
+        return f"{self.root}/alive/{node}"
+
+    def alive_all(self) -> str:
+        return f"{self.root}/alive/*"
