@@ -23,16 +23,8 @@ def _fmt(v: object) -> str:
 
 def metrics_table(metrics: dict) -> str:
     """Human-readable table of a metrics object, the paper's bounds beside the figures."""
-    bounds = {
-        ("ugv", "lateral_max_m"): 0.1,
-        ("ugv", "longitudinal_max_m"): 0.1,
-        ("uav", "x_max_m"): 0.08,
-        ("uav", "y_max_m"): 0.09,
-        ("uav", "z_max_m"): 0.1,
-        ("uav", "yaw_max_deg"): 10.0,
-        ("uav", "roll_max_deg"): 5.0,
-        ("uav", "pitch_max_deg"): 5.0,
-    }
+    from gcs.metrics import PAPER_BOUNDS as bounds
+
     lines = [f"{'metric':<28}{'value':>10}  {'paper':>8}"]
     for group in ("ugv", "uav"):
         for k, v in metrics[group].items():

@@ -24,6 +24,19 @@ from gcs.frames import wrap_pi
 
 SCHEMA = "tandem.metrics.v1"
 
+# The paper's own figures (section 4, Figs. 9-11): UGV errors under 0.1 m, UAV x/y under
+# 0.08/0.09 m, height within 0.1 m, yaw within 10 deg, roll/pitch within 5 deg.
+PAPER_BOUNDS: dict[tuple[str, str], float] = {
+    ("ugv", "lateral_max_m"): 0.1,
+    ("ugv", "longitudinal_max_m"): 0.1,
+    ("uav", "x_max_m"): 0.08,
+    ("uav", "y_max_m"): 0.09,
+    ("uav", "z_max_m"): 0.1,
+    ("uav", "yaw_max_deg"): 10.0,
+    ("uav", "roll_max_deg"): 5.0,
+    ("uav", "pitch_max_deg"): 5.0,
+}
+
 
 @dataclass(slots=True)
 class Series:

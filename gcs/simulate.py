@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gcs.config import Airframe, AttitudeDesign, Config
+from gcs.config import AttitudeDesign, Config
 from gcs.control.formation import FormationParams
 from gcs.control.fuzzy import FuzzyAttitudeController, FuzzyDesign, TSFuzzyModel, synthesize
 from gcs.frames import quat_from_euler
@@ -27,29 +27,12 @@ from gcs.metrics import MetricsAccumulator, metrics_document
 from gcs.mission import Phase
 from gcs.station import Station, UavStatus, UgvStatus
 from vehicles_sim.flight_controller import FlightController
-from vehicles_sim.models.bicycle import Bicycle, BicycleParams
-from vehicles_sim.models.mocap import MocapModel, MocapParams, MocapSample
-from vehicles_sim.models.quadrotor import Quadrotor, QuadrotorParams
-from vehicles_sim.models.wind import WindModel, WindParams
-
-# Height of the UGV's mocap rigid body above the ground (markers on its roof).
-UGV_BODY_HEIGHT_M = 0.15
-
-
-def quadrotor_params(airframe: Airframe, *, mass_scale: float = 1.0, inertia_scale: float = 1.0) -> QuadrotorParams:
-    a = airframe
-    return QuadrotorParams(
-        mass_kg=a.mass_kg * mass_scale,
-        inertia_kgm2=tuple(j * inertia_scale for j in a.inertia_kgm2),  # type: ignore[arg-type]
-        arm_length_m=a.arm_length_m,
-        thrust_coeff_N_per_radps2=a.thrust_coeff_N_per_radps2,
-        torque_coeff_m=a.torque_coeff_m,
-        rotor_inertia_kgm2=a.rotor_inertia_kgm2,
-        motor_time_constant_s=a.motor_time_constant_s,
-        motor_speed_min_radps=a.motor_speed_min_radps,
-        motor_speed_max_radps=a.motor_speed_max_radps,
-        drag_coeff_Ns_per_m=a.drag_coeff_Ns_per_m,
-    )
+from vehicles_sim.models.bicycle import BODY_HEIGHT_M as UGV_BODY_HEIGHT_M
+from vehicles_sim.models.bicycle import Bicycle
+from vehicles_sim.models.mocap import MocapModel, MocapSample
+from vehicles_sim.models.quadrotor import Quadrotor
+from vehicles_sim.models.wind import WindModel
+from vehicles_sim.params import bicycle_params, mocap_params, quadrotor_params, wind_params
 
 
 @functools.lru_cache(maxsize=8)
@@ -141,28 +124,12 @@ def simulate(
     n_ugv = round(r.physics_hz / r.ugv_hz)
 
     u = cfg.ugv
-    ugv = Bicycle(
-        BicycleParams(
-            wheelbase_m=u.wheelbase_m,
-            steer_limit_rad=u.steer_limit_rad,
-            steer_rate_limit_radps=u.steer_rate_limit_radps,
-            steer_time_constant_s=u.steer_time_constant_s,
-            speed_max_mps=u.speed_max_mps,
-            drive_time_constant_s=u.drive_time_constant_s,
-            drive_gain=u.drive_gain,
-            rolling_friction_mps2=u.rolling_friction_mps2,
-            accel_max_mps2=u.accel_max_mps2,
-        ),
-        x_m=u.start_m[0],
-        y_m=u.start_m[1],
-        yaw_rad=path.heading_at(0.0),
-    )
+    ugv = Bicycle(bicycle_params(cfg), x_m=u.start_m[0], y_m=u.start_m[1], yaw_rad=path.heading_at(0.0))
     plant = quadrotor_params(
         cfg.uav.airframe, mass_scale=cfg.sim.plant_mass_scale, inertia_scale=cfg.sim.plant_inertia_scale
     )
     believed = quadrotor_params(cfg.uav.airframe)
-    w = cfg.wind
-    wind_params = WindParams(mean_mps=w.mean_mps, gust_std_mps=w.gust_std_mps, gust_time_constant_s=w.gust_time_constant_s)
+    wind = wind_params(cfg)
     uavs: list[_Uav] = []
     for i, f in enumerate(cfg.team.followers):
         uavs.append(
@@ -170,24 +137,11 @@ def simulate(
                 name=f.name,
                 quad=Quadrotor(plant, position_m=(f.start_m[0], f.start_m[1], 0.0), yaw_rad=path.heading_at(0.0)),
                 fc=FlightController(airframe=believed, attitude=FuzzyAttitudeController(design)),
-                wind=WindModel(wind_params, rng=rng_rest[2 * i]),
+                wind=WindModel(wind, rng=rng_rest[2 * i]),
                 imu=_Normals(rng_rest[2 * i + 1]),
             )
         )
-    m = cfg.mocap
-    mocap = MocapModel(
-        MocapParams(
-            rate_hz=m.rate_hz,
-            position_noise_m=m.position_noise_m,
-            attitude_noise_rad=m.attitude_noise_rad,
-            latency_s=m.latency_s,
-            jitter_s=m.jitter_s,
-            dropout_probability=m.dropout_probability,
-            outlier_probability=m.outlier_probability,
-            outlier_m=m.outlier_m,
-        ),
-        rng=rng_mocap,
-    )
+    mocap = MocapModel(mocap_params(cfg), rng=rng_mocap)
     acc = MetricsAccumulator(path, formation_params(cfg), source="truth")
     events: list[dict] = []
     recorder = None

@@ -336,7 +336,19 @@ class Station:
         self._last_steer = pc.steer_rad
         return DriveCommand(speed_cmd, pc.steer_rad), ref.s_m, (pc.target_x_m, pc.target_y_m)
 
-    def _formation(self, f: _Follower, e: BodyEstimate, leader: BodyEstimate) -> FormationReference:
+    def _leader_accel(self, t_s: float) -> tuple[float, float]:
+        """The leader's planned acceleration: tangential from the speed profile, normal
+        v^2 kappa from the path's curvature. The plan is noise-free where a mocap
+        derivative would not be, and the centralised GCS knows it (section 3)."""
+        if self._coop_t0 is None or self.mission.phase != Phase.COOPERATIVE:
+            return (0.0, 0.0)
+        ref = self.profile.reference_at(t_s - self._coop_t0)
+        k = self.path.curvature_at(ref.s_m)
+        c, s = math.cos(ref.heading_rad), math.sin(ref.heading_rad)
+        an = ref.speed_mps * ref.speed_mps * k
+        return (ref.accel_mps2 * c - an * s, ref.accel_mps2 * s + an * c)
+
+    def _formation(self, t_s: float, f: _Follower, e: BodyEstimate, leader: BodyEstimate) -> FormationReference:
         ref = formation_reference(
             f.formation,
             leader_xy_m=(leader.position_m[0], leader.position_m[1]),
@@ -345,6 +357,7 @@ class Station:
             leader_yaw_rate_radps=leader.yaw_rate_radps,
             follower_xy_m=(e.position_m[0], e.position_m[1]),
             previous_direction=f.direction,
+            leader_accel_mps2=self._leader_accel(t_s),
         )
         f.direction = ref.direction
         return ref
@@ -373,7 +386,7 @@ class Station:
         elif phase == Phase.HOVER:
             ref = PositionReference(hover, yaw_rad=f.hover_yaw)
         elif phase == Phase.JOIN:
-            fr = self._formation(f, e, leader)
+            fr = self._formation(t_s, f, e, leader)
             f.view.formation = fr
             w, dw = _smoothstep(in_phase / self.cfg.mission.join_s)
             dwdt = dw / self.cfg.mission.join_s
@@ -392,10 +405,14 @@ class Station:
                 pos, vel, yaw_rad=wrap_pi(f.hover_yaw + w * dyaw), yaw_rate_radps=dwdt * dyaw + w * fr.yaw_rate_radps
             )
         elif phase in (Phase.COOPERATIVE, Phase.STOP):
-            fr = self._formation(f, e, leader)
+            fr = self._formation(t_s, f, e, leader)
             f.view.formation = fr
             ref = PositionReference(
-                (fr.x_m, fr.y_m, fr.z_m), (fr.vx_mps, fr.vy_mps, 0.0), yaw_rad=fr.yaw_rad, yaw_rate_radps=fr.yaw_rate_radps
+                (fr.x_m, fr.y_m, fr.z_m),
+                (fr.vx_mps, fr.vy_mps, 0.0),
+                (fr.ax_mps2, fr.ay_mps2, 0.0),
+                yaw_rad=fr.yaw_rad,
+                yaw_rate_radps=fr.yaw_rate_radps,
             )
         else:  # LANDING
             land = f.land_xyz or hover

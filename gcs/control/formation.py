@@ -46,6 +46,9 @@ class FormationReference:
     yaw_rate_radps: float
     direction: tuple[float, float]
     """Unit leader->follower direction used (eq5); carry it into the next call."""
+    ax_mps2: float = 0.0
+    ay_mps2: float = 0.0
+    """Unit leader->follower direction used (eq5); carry it into the next call."""
 
 
 def formation_reference(
@@ -57,12 +60,14 @@ def formation_reference(
     leader_yaw_rate_radps: float,
     follower_xy_m: tuple[float, float],
     previous_direction: tuple[float, float] | None = None,
+    leader_accel_mps2: tuple[float, float] = (0.0, 0.0),
 ) -> FormationReference:
-    """The follower's reference x_RF, psi_RF (eq. 5) and its velocity feed-forward.
+    """The follower's reference x_RF, psi_RF (eq. 5) and its feed-forward.
 
     The velocity feed-forward is the leader's velocity (eq5: the leash point moves with
     the leader; the rotation of the leash direction is left to feedback) or the rigid
-    body velocity of the offset point (offset mode).
+    body velocity of the offset point (offset mode); likewise the acceleration
+    feed-forward is the leader's (plus the centripetal term of the offset point).
     """
     xl, yl = leader_xy_m
     vxl, vyl = leader_velocity_mps
@@ -86,6 +91,8 @@ def formation_reference(
             vy_mps=vyl,
             yaw_rate_radps=leader_yaw_rate_radps,
             direction=direction,
+            ax_mps2=leader_accel_mps2[0],
+            ay_mps2=leader_accel_mps2[1],
         )
     c, s = math.cos(leader_yaw_rad), math.sin(leader_yaw_rad)
     fx, fy = params.offset_m
@@ -102,4 +109,6 @@ def formation_reference(
         vy_mps=vyl + w * ox,
         yaw_rate_radps=w,
         direction=(ox / norm, oy / norm) if norm > _DEGENERATE_M else (-c, -s),
+        ax_mps2=leader_accel_mps2[0] - w * w * ox,
+        ay_mps2=leader_accel_mps2[1] - w * w * oy,
     )

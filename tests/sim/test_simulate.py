@@ -7,19 +7,8 @@ import sys
 import pytest
 
 from gcs.config import load_config
+from gcs.metrics import PAPER_BOUNDS as PAPER
 from gcs.simulate import simulate
-
-# The paper's own figures (section 4): the tests hold the simulation to at least these.
-PAPER = {
-    ("ugv", "lateral_max_m"): 0.1,
-    ("ugv", "longitudinal_max_m"): 0.1,
-    ("uav", "x_max_m"): 0.08,
-    ("uav", "y_max_m"): 0.09,
-    ("uav", "z_max_m"): 0.1,
-    ("uav", "yaw_max_deg"): 10.0,
-    ("uav", "roll_max_deg"): 5.0,
-    ("uav", "pitch_max_deg"): 5.0,
-}
 
 
 def assert_within_paper(metrics, scale=1.0):

@@ -188,3 +188,7 @@ class Bicycle:
         self.speed_mps = v1
         self.steer_rad = d1
         self.yaw_rate_radps = v1 * math.tan(d1) / l
+
+
+BODY_HEIGHT_M = 0.15
+"""Height of the UGV's mocap rigid body (roof markers) above the ground, m."""

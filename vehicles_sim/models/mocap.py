@@ -65,8 +65,9 @@ class MocapModel:
         self._seq += 1
         # One draw per frame, always the same count, so that a change of one
         # probability does not reshuffle every later sample.
-        u_drop, u_out, jit = self._rng.random(3)
-        n = self._rng.standard_normal(6)
+        # Plain floats: numpy scalars would leak into messages and slow the arithmetic.
+        u_drop, u_out, jit = self._rng.random(3).tolist()
+        n = self._rng.standard_normal(6).tolist()
         if u_drop < p.dropout_probability:
             self.dropped += 1
             return None
@@ -87,6 +88,6 @@ class MocapModel:
             seq=self._seq,
             t_exposure_s=t_s,
             t_arrival_s=arrival,
-            position_m=(float(px), float(py), float(pz)),
+            position_m=(px, py, pz),
             quaternion_wxyz=q,
         )

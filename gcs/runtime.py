@@ -1,0 +1,109 @@
+"""Process plumbing shared by every tandem process: stop signals and fixed-rate loops."""
+
+from __future__ import annotations
+
+import pathlib
+import signal
+import sys
+import threading
+import time
+from collections import deque
+
+import numpy as np
+
+from gcs.config import Config, ConfigError, load_config
+
+
+def install_stop_signals() -> threading.Event:
+    """An event set by SIGTERM or SIGINT, so a loop ends cleanly (sockets closed,
+    sessions closed, threads joined) instead of dying mid-write."""
+    stop = threading.Event()
+
+    def _handler(signum, frame):  # noqa: ARG001
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _handler)
+    signal.signal(signal.SIGINT, _handler)
+    return stop
+
+
+class FixedRateLoop:
+    """Ticks at a fixed rate on ``time.monotonic_ns``, without drift: each deadline is
+    the previous one plus the period, and a cycle that overran skips the ticks it
+    missed (counted) rather than running them back to back.
+
+    Records the compute time of each cycle (``begin()``..``end()``) and the wake-up
+    jitter, the two figures a control loop is judged by.
+    """
+
+    def __init__(self, rate_hz: float, *, history: int = 6000) -> None:
+        self.period_ns = int(round(1e9 / rate_hz))
+        self._next = time.monotonic_ns()
+        self.overruns = 0
+        self.cycles = 0
+        self._cycle_ns: deque[int] = deque(maxlen=history)
+        self._jitter_ns: deque[int] = deque(maxlen=history)
+        self._t_begin = 0
+
+    def wait(self, stop: threading.Event | None = None) -> int:
+        """Sleep to the next deadline; returns the deadline (monotonic ns)."""
+        self._next += self.period_ns
+        now = time.monotonic_ns()
+        if now > self._next:
+            missed = (now - self._next) // self.period_ns
+            if missed:
+                self.overruns += int(missed)
+                self._next += missed * self.period_ns
+        delay = (self._next - now) / 1e9
+        if delay > 0:
+            if stop is not None:
+                stop.wait(delay)
+            else:
+                time.sleep(delay)
+        woke = time.monotonic_ns()
+        self._jitter_ns.append(woke - self._next)
+        return self._next
+
+    def begin(self) -> int:
+        self._t_begin = time.monotonic_ns()
+        return self._t_begin
+
+    def end(self) -> int:
+        dt = time.monotonic_ns() - self._t_begin
+        self._cycle_ns.append(dt)
+        self.cycles += 1
+        return dt
+
+    def stats(self) -> dict:
+        """Cycle time and jitter percentiles in microseconds."""
+
+        def pct(values: deque[int]) -> dict:
+            if not values:
+                return {"p50": 0.0, "p99": 0.0, "max": 0.0}
+            a = np.fromiter(values, dtype=float) / 1e3
+            return {
+                "p50": float(np.percentile(a, 50)),
+                "p99": float(np.percentile(a, 99)),
+                "max": float(a.max()),
+            }
+
+        return {
+            "cycles": self.cycles,
+            "overruns": self.overruns,
+            "cycle_us": pct(self._cycle_ns),
+            "jitter_us": pct(self._jitter_ns),
+        }
+
+
+def load_config_or_exit(path: str | pathlib.Path | None, *, prog: str) -> Config:
+    """The config, or exit status 2 with one line naming the file, key and reason."""
+    try:
+        return load_config(path)
+    except ConfigError as exc:
+        print(f"{prog}: config error: {exc}", file=sys.stderr, flush=True)
+        raise SystemExit(2) from None
+
+
+def ready(line: str) -> None:
+    """The one line a launcher waits for before it starts the next process."""
+    print(line, flush=True)
