@@ -37,6 +37,13 @@ def metrics_table(metrics: dict) -> str:
     return "\n".join(lines)
 
 
+def add_gcs_arguments(p: argparse.ArgumentParser) -> None:
+    _add_config(p)
+    p.add_argument("--out", type=pathlib.Path, default=None, help="run folder (default runs/<timestamp>)")
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--no-viewer", action="store_true", help="do not serve the web view")
+
+
 def cmd_simulate(args: argparse.Namespace) -> int:
     from gcs.simulate import simulate
 
@@ -84,6 +91,34 @@ def cmd_gains(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_gcs(args: argparse.Namespace) -> int:
+    from gcs.gcs_node import cmd_gcs as run_gcs
+
+    return run_gcs(args)
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    from gcs.launcher import print_metrics, run_stack
+    from gcs.recorder import default_run_dir
+    from gcs.runtime import install_stop_signals
+
+    cfg = load_config(args.config)
+    out = args.out or default_run_dir()
+    rc = run_stack(cfg, out_dir=out, duration_s=args.duration, viewer=not args.no_viewer, stop=install_stop_signals())
+    print_metrics(out)
+    return rc
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    from gcs.launcher import run_vehicles
+    from gcs.recorder import default_run_dir
+    from gcs.runtime import install_stop_signals
+
+    cfg = load_config(args.config)
+    out = args.out or default_run_dir("runs/sim")
+    return run_vehicles(args.config, cfg, out_dir=out, stop=install_stop_signals())
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tandem", description="Ground station for cooperative UAV-UGV teams")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -99,6 +134,22 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config(p)
     p.add_argument("--json", action="store_true", help="print the tandem.gains.v1 object")
     p.set_defaults(func=cmd_gains)
+
+    p = sub.add_parser("run", help="start the simulated vehicles and the GCS, run the scenario, print its metrics")
+    _add_config(p)
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--no-viewer", action="store_true", help="do not serve the web view")
+    p.add_argument("--out", type=pathlib.Path, default=None, help="run folder (default runs/<timestamp>)")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("gcs", help="the ground workstation alone, against vehicles already running")
+    add_gcs_arguments(p)
+    p.set_defaults(func=cmd_gcs)
+
+    p = sub.add_parser("sim", help="start the simulated vehicles (UGV, mocap, UAV autopilots) and wait")
+    _add_config(p)
+    p.add_argument("--out", type=pathlib.Path, default=None, help="folder for the vehicles' logs")
+    p.set_defaults(func=cmd_sim)
     return parser
 
 

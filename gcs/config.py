@@ -208,6 +208,8 @@ class Team(_S):
 
 
 class Mission(_S):
+    auto_start: bool
+    """Start as soon as preflight passes; false: wait for the operator's Start."""
     hover_s: NonNeg
     """Hover time above the start before joining the formation."""
     join_s: Pos
@@ -376,3 +378,10 @@ def config_from_dict(raw: Mapping[str, Any], *, source: str | pathlib.Path = "<d
 def config_to_dict(cfg: Config) -> dict[str, Any]:
     """Plain nested dict of a config (for run folders and overrides)."""
     return msgspec.to_builtins(cfg)
+
+
+def save_config(cfg: Config, path: str | pathlib.Path) -> pathlib.Path:
+    """Write a config as TOML that :func:`load_config` reads back to an equal config."""
+    p = pathlib.Path(path)
+    p.write_bytes(msgspec.toml.encode(config_to_dict(cfg)))
+    return p

@@ -70,7 +70,7 @@ class Mission:
     """Step signature: ``update(t_s, inputs) -> Phase``; events pile up in ``events``
     until the caller drains them with :meth:`drain_events`."""
 
-    def __init__(self, timing: MissionTiming) -> None:
+    def __init__(self, timing: MissionTiming, *, auto_start: bool = True) -> None:
         self.timing = timing
         self.phase = Phase.PREFLIGHT
         self.phase_start_s = 0.0
@@ -79,9 +79,13 @@ class Mission:
         self.failsafes: list[dict] = []
         self._stop_requested = False
         self._land_requested = False
-        self._start_requested = True
+        self._start_requested = auto_start
 
     # --- operator requests (viewer buttons, CLI) --------------------------------
+
+    def request_start(self, t_s: float, reason: str = "operator") -> None:
+        self._start_requested = True
+        self._events.append(Event(t_s, "request", {"what": "start", "reason": reason}))
 
     def request_land(self, t_s: float, reason: str = "operator") -> None:
         self._land_requested = True

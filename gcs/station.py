@@ -185,7 +185,8 @@ class Station:
                 stop_hold_s=m.stop_hold_s,
                 timeout_s=m.timeout_s,
                 trajectory_s=self.profile.duration_s,
-            )
+            ),
+            auto_start=m.auto_start,
         )
         self.dt_s = 1.0 / cfg.rates.gcs_hz
         self._coop_t0: float | None = None
