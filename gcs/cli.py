@@ -119,6 +119,12 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return run_vehicles(args.config, cfg, out_dir=out, stop=install_stop_signals())
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from gcs.bench import cmd_bench as run
+
+    return run(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tandem", description="Ground station for cooperative UAV-UGV teams")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -145,6 +151,13 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("gcs", help="the ground workstation alone, against vehicles already running")
     add_gcs_arguments(p)
     p.set_defaults(func=cmd_gcs)
+
+    p = sub.add_parser("bench", help="measure latency, cycle time, simulation speed, LMI time, CPU; print beside targets")
+    _add_config(p)
+    p.add_argument("--json", action="store_true", help="print the tandem.bench.v1 object")
+    p.add_argument("--quick", action="store_true", help="fewer repetitions (noisier)")
+    p.add_argument("--no-stack", action="store_true", help="skip the figures that need the distributed stack")
+    p.set_defaults(func=cmd_bench)
 
     p = sub.add_parser("sim", help="start the simulated vehicles (UGV, mocap, UAV autopilots) and wait")
     _add_config(p)

@@ -104,8 +104,14 @@ def simulate(
     seed: int | None = None,
     out_dir: str | pathlib.Path | None = None,
     design: FuzzyDesign | None = None,
+    cycle_ns: list[int] | None = None,
 ) -> SimResult:
-    """Run the scenario of ``cfg`` to its end (done, aborted or timed out)."""
+    """Run the scenario of ``cfg`` to its end (done, aborted or timed out).
+
+    ``cycle_ns``, when given, receives the compute time of every GCS cycle (mocap
+    fusion, mission, planning and control: what the station does per cycle), for the
+    benchmark.
+    """
     seed = cfg.sim.seed if seed is None else seed
     ss = np.random.SeedSequence(seed)
     n_uav = len(cfg.team.followers)
@@ -174,14 +180,17 @@ def simulate(
                     if smp is not None:
                         heapq.heappush(pending, (smp.t_arrival_s, smp.seq, smp))
             if k % n_gcs == 0:
-                while pending and pending[0][0] <= t:
-                    _, _, smp = heapq.heappop(pending)
-                    station.on_mocap(smp.body, smp.t_exposure_s, smp.position_m, smp.quaternion_wxyz)
                 statuses = {
                     uv.name: UavStatus(connected=True, armed=uv.fc.armed, offboard=uv.fc.offboard, landed=uv.quad.landed)
                     for uv in uavs
                 }
+                c0 = time.perf_counter_ns() if cycle_ns is not None else 0
+                while pending and pending[0][0] <= t:
+                    _, _, smp = heapq.heappop(pending)
+                    station.on_mocap(smp.body, smp.t_exposure_s, smp.position_m, smp.quaternion_wxyz)
                 out = station.step(t, uavs=statuses, ugv=UgvStatus(alive=True, speed_mps=ugv.speed_mps))
+                if cycle_ns is not None:
+                    cycle_ns.append(time.perf_counter_ns() - c0)
                 by_name = {uv.name: uv for uv in uavs}
                 for req in out.requests:
                     fc = by_name[req.vehicle].fc

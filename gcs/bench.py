@@ -1,0 +1,195 @@
+"""``tandem bench``: the figures a user compares, measured the same way every time.
+
+Medians and 99th percentiles over many samples (the machine is shared and noisy);
+each figure is printed beside its target. Figures that need the distributed stack
+(mocap-to-setpoint latency, CPU of the stack) run ``tandem run`` for real.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import statistics
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from gcs.config import Config, config_to_dict, load_config
+
+SCHEMA = "tandem.bench.v1"
+
+TARGETS = {
+    "gcs_cycle_us.p99": ("<=", 1000.0),
+    "mocap_to_setpoint_ms.p50": ("<=", 1.0),
+    "mocap_to_setpoint_ms.p99": ("<=", 3.0),
+    "simulate_realtime_factor": (">=", 50.0),
+    "lmi_synthesis_s.cold": ("<=", 0.5),
+    "stack_cpu_percent.no_viewer": ("<=", 60.0),
+}
+
+
+def machine() -> str:
+    cpu = platform.processor() or "unknown cpu"
+    try:
+        for line in open("/proc/cpuinfo", encoding="utf-8"):
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, {platform.system()} {platform.release()}"
+
+
+def team_overrides(cfg: Config, n: int) -> dict:
+    """A team of ``n`` UAV followers: the default's first follower, then offset-mode
+    followers on a ring behind the leader at staggered heights."""
+    base = config_to_dict(cfg)["team"]["followers"][0]
+    followers = [dict(base)]
+    for i in range(1, n):
+        ang = math.pi * (0.5 + i / n)  # around the back half of the leader
+        off = (0.8 * math.cos(ang) - 0.3, 0.8 * math.sin(ang))
+        sx, sy = cfg.ugv.start_m
+        followers.append(
+            {
+                **base,
+                "name": f"uav{i + 1}",
+                "sysid": base["sysid"] + i,
+                "mavlink": f"udp:127.0.0.1:{14580 + i}",
+                "mode": "offset",
+                "offset_m": [off[0], off[1]],
+                "height_m": 1.0 + 0.3 * (i % 3),
+                "start_m": [sx + off[0], sy + off[1]],
+            }
+        )
+    return {"team": {"followers": followers}}
+
+
+def _pct(values, q: float) -> float:
+    return float(np.percentile(np.asarray(values, dtype=float), q))
+
+
+def bench_simulate(cfg: Config, *, runs: int) -> tuple[float, list[int]]:
+    """Median real-time factor of ``tandem simulate`` and the GCS cycle times."""
+    from gcs.simulate import design_for, simulate
+
+    design_for(cfg)  # the synthesis is a one-off, measured on its own
+    factors = []
+    cycles: list[int] = []
+    for i in range(runs):
+        c: list[int] = []
+        res = simulate(cfg, cycle_ns=c)
+        factors.append(res.metrics["realtime_factor"])
+        if i == 0:
+            cycles = c
+        else:
+            cycles.extend(c)
+    return statistics.median(factors), cycles
+
+
+def bench_lmi(config_path, *, runs: int) -> dict:
+    """Cold: the first synthesis in a fresh process (cvxpy's compile included, its
+    import not); warm: the next one in the same process."""
+    code = (
+        "import time, json, cvxpy\n"
+        "from gcs.config import load_config\n"
+        "from gcs.control.fuzzy import TSFuzzyModel, synthesize\n"
+        f"cfg = load_config({json.dumps(str(config_path) if config_path else '')} or None)\n"
+        "a = cfg.uav.attitude\n"
+        "m = TSFuzzyModel.from_inertia(inertia_kgm2=tuple(cfg.uav.airframe.inertia_kgm2), rate_bounds_radps=a.rate_bounds_radps)\n"
+        "out = []\n"
+        "for _ in range(2):\n"
+        "    t = time.perf_counter()\n"
+        "    synthesize(m, theorem=a.theorem, disk_q=a.disk_q, disk_r=a.disk_r, gain_bound=a.gain_bound, margin=a.lmi_margin)\n"
+        "    out.append(time.perf_counter() - t)\n"
+        "print(json.dumps(out))\n"
+    )
+    cold, warm = [], []
+    for _ in range(runs):
+        proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+        c, w = json.loads(proc.stdout.strip().splitlines()[-1])
+        cold.append(c)
+        warm.append(w)
+    return {"cold": statistics.median(cold), "warm": statistics.median(warm)}
+
+
+def bench_scale(cfg_path, *, counts, runs: int) -> list[dict]:
+    out = []
+    base = load_config(cfg_path)
+    for n in counts:
+        cfg = load_config(cfg_path, overrides=team_overrides(base, n))
+        rtf, cycles = bench_simulate(cfg, runs=runs)
+        out.append({"followers": n, "gcs_cycle_us_p99": _pct(cycles, 99) / 1e3, "simulate_realtime_factor": rtf})
+    return out
+
+
+def run_bench(*, config_path=None, quick: bool = False, stack: bool = True) -> dict:
+    cfg = load_config(config_path)
+    runs = 1 if quick else 3
+    rtf, cycles = bench_simulate(cfg, runs=runs)
+    doc: dict = {
+        "schema": SCHEMA,
+        "machine": machine(),
+        "gcs_cycle_us": {"p50": _pct(cycles, 50) / 1e3, "p99": _pct(cycles, 99) / 1e3},
+        "mocap_to_setpoint_ms": {"p50": math.nan, "p99": math.nan},
+        "simulate_realtime_factor": rtf,
+        "lmi_synthesis_s": bench_lmi(config_path, runs=1 if quick else 5),
+        "stack_cpu_percent": {"no_viewer": math.nan, "viewer": math.nan},
+        "scale": bench_scale(config_path, counts=(1, 2, 4, 8), runs=1),
+    }
+    if stack:
+        from gcs.bench_stack import bench_stack
+
+        doc.update(bench_stack(cfg, quick=quick))
+    return doc
+
+
+def _lookup(doc: dict, dotted: str):
+    v = doc
+    for part in dotted.split("."):
+        v = v[part]
+    return v
+
+
+def format_report(doc: dict) -> str:
+    lines = [f"machine: {doc['machine']}", f"{'figure':<32}{'value':>12}  target"]
+    rows = [
+        ("gcs_cycle_us.p50", "us"),
+        ("gcs_cycle_us.p99", "us"),
+        ("mocap_to_setpoint_ms.p50", "ms"),
+        ("mocap_to_setpoint_ms.p99", "ms"),
+        ("simulate_realtime_factor", "x"),
+        ("lmi_synthesis_s.cold", "s"),
+        ("lmi_synthesis_s.warm", "s"),
+        ("stack_cpu_percent.no_viewer", "%"),
+        ("stack_cpu_percent.viewer", "%"),
+    ]
+    for key, unit in rows:
+        v = _lookup(doc, key)
+        tgt = TARGETS.get(key)
+        ok = ""
+        if tgt is not None and isinstance(v, float) and math.isfinite(v):
+            op, bound = tgt
+            ok = ("ok" if (v <= bound if op == "<=" else v >= bound) else "MISSED")
+        t = f"{tgt[0]} {tgt[1]:g} {unit}  {ok}" if tgt else ""
+        lines.append(f"{key:<32}{v:>12.3f}  {t}")
+    lines.append("scale (followers: GCS cycle p99 us, simulate real-time factor):")
+    for row in doc["scale"]:
+        lines.append(f"  {row['followers']:>2}: {row['gcs_cycle_us_p99']:9.1f} us  {row['simulate_realtime_factor']:7.1f} x")
+    return "\n".join(lines)
+
+
+def cmd_bench(args) -> int:
+    t0 = time.perf_counter()
+    doc = run_bench(config_path=args.config, quick=args.quick, stack=not args.no_stack)
+    if args.json:
+        from gcs.recorder import dumps
+
+        print(dumps(doc))
+    else:
+        print(format_report(doc))
+        print(f"(bench took {time.perf_counter() - t0:.0f} s)")
+    return 0
