@@ -1,0 +1,111 @@
+"""`tandem run --no-viewer` end to end: real processes, real Zenoh and MAVLink on loopback."""
+
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from gcs.config import load_config
+from gcs.metrics import PAPER_BOUNDS
+from gcs.simulate import simulate
+
+pytestmark = pytest.mark.timeout(300)
+
+
+def processes_mentioning(text: str) -> list[int]:
+    """PIDs whose command line mentions ``text`` (the run folder: every child has it)."""
+    found = []
+    for d in pathlib.Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) == os.getpid():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if text in cmd:
+            found.append(int(d.name))
+    return found
+
+
+def tandem(*args, **kw):
+    return subprocess.Popen(
+        [sys.executable, "-m", "gcs.cli", *args],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        **kw,
+    )
+
+
+@pytest.fixture
+def reaper():
+    procs = []
+    yield procs.append
+    for p in procs:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+
+
+def test_run_completes_within_bounds_and_near_simulate(tmp_path, reaper):
+    out = tmp_path / "run"
+    p = tandem("run", "--no-viewer", "--out", str(out))
+    reaper(p)
+    stdout, stderr = p.communicate(timeout=240)
+    assert p.returncode == 0, f"stdout:\n{stdout}\nstderr:\n{stderr}"
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["completed"] is True and m["source"] == "truth" and m["failsafes"] == []
+    for (group, key), bound in PAPER_BOUNDS.items():
+        if key in ("roll_max_deg", "pitch_max_deg"):
+            continue  # the issue bounds position, height and yaw for the real stack
+        assert m[group][key] <= bound, f"{group}.{key} = {m[group][key]}"
+    sim = simulate(load_config()).metrics
+    for group, key in (("ugv", "lateral_max_m"), ("ugv", "longitudinal_max_m"), ("uav", "x_max_m"),
+                       ("uav", "y_max_m"), ("uav", "z_max_m"), ("uav", "yaw_max_deg")):
+        assert m[group][key] <= 2.0 * sim[group][key], f"{group}.{key}: run {m[group][key]:.4f} vs simulate {sim[group][key]:.4f}"
+    assert "ugv.lateral_max_m" in stdout  # the table was printed
+    events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
+    phases = [e["to"] for e in events if e["kind"] == "phase"]
+    assert phases == ["arming", "takeoff", "hover", "join", "cooperative", "stop", "landing", "done"]
+    assert (out / "report.png").stat().st_size > 20_000
+    assert m["gcs_loop"]["cycles"] > 1000
+    time.sleep(0.5)
+    assert processes_mentioning(str(out)) == []
+
+
+def test_ctrl_c_and_a_dying_child_leave_no_process(tmp_path, reaper):
+    out = tmp_path / "int"
+    p = tandem("run", "--no-viewer", "--out", str(out))
+    reaper(p)
+    t0 = time.monotonic()
+    while not (out / "logs" / "gcs.log").exists() or "gcs up" not in (out / "logs" / "gcs.log").read_text():
+        assert time.monotonic() - t0 < 60 and p.poll() is None, p.communicate()
+        time.sleep(0.1)
+    assert len(processes_mentioning(str(out))) >= 5  # launcher, ugv, mocap, uav, gcs
+    p.send_signal(signal.SIGINT)
+    p.communicate(timeout=30)
+    assert p.returncode != 0  # interrupted: not completed
+    time.sleep(0.5)
+    assert processes_mentioning(str(out)) == []
+
+    out2 = tmp_path / "dies"
+    p = tandem("run", "--no-viewer", "--out", str(out2))
+    reaper(p)
+    t0 = time.monotonic()
+    while not (out2 / "logs" / "gcs.log").exists() or "gcs up" not in (out2 / "logs" / "gcs.log").read_text():
+        assert time.monotonic() - t0 < 60 and p.poll() is None, p.communicate()
+        time.sleep(0.1)
+    ugv_pid = next(pid for pid in processes_mentioning(str(out2))
+                   if b"vehicles_sim ugv" in pathlib.Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" "))
+    os.kill(ugv_pid, signal.SIGKILL)
+    _, stderr = p.communicate(timeout=30)
+    assert p.returncode == 1
+    assert "ugv exited" in stderr
+    time.sleep(0.5)
+    assert processes_mentioning(str(out2)) == []
