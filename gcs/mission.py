@@ -99,9 +99,13 @@ class Mission:
         """Abort the mission: the UGV stops, airborne UAVs land in place."""
         if self.phase in (Phase.DONE, Phase.ABORTED):
             return
+        if any(f["kind"] == kind for f in self.failsafes):
+            return  # already acting on it: re-entering would restart the landing
         entry = {"t_s": round(t_s, 4), "kind": kind, "detail": detail, "phase": str(self.phase)}
         self.failsafes.append(entry)
         self._events.append(Event(t_s, "failsafe", entry))
+        if self.phase == Phase.LANDING:
+            return
         self._enter(t_s, Phase.LANDING if self.phase in AIRBORNE else Phase.ABORTED, reason=kind)
 
     def drain_events(self) -> list[Event]:

@@ -59,7 +59,8 @@ class DriveCommand:
 class Request:
     vehicle: str
     action: str
-    """'offboard', 'arm' or 'disarm'."""
+    """'offboard', 'arm', 'disarm', or 'land' (hand the UAV to its autopilot's own
+    landing: the GCS cannot fly it without its mocap pose)."""
 
 
 @dataclass(slots=True)
@@ -376,6 +377,11 @@ class Station:
             f.view.reference = None
             f.view.setpoint = idle
             return idle
+        if not e.healthy:
+            # No pose, no position loop: stop streaming so the autopilot's own land mode
+            # (requested in _requests) flies it down on its inertial estimate.
+            f.view.reference = f.view.setpoint = None
+            return None
         in_phase = t_s - self.mission.phase_start_s
         hover = f.hover_xyz or (e.position_m[0], e.position_m[1], f.formation.height_m)
         integrate = e.position_m[2] > 0.05
@@ -445,6 +451,8 @@ class Station:
         elif phase in (Phase.DONE, Phase.ABORTED) or (phase == Phase.LANDING and st.landed):
             if st.armed:
                 want.append("disarm")
+        elif phase in AIRBORNE and not self.estimators[f.name].estimate(t_s).healthy and not st.landed:
+            want.append("land")
         out = []
         for action in want:
             last = f.last_request.get(action, -math.inf)

@@ -77,6 +77,18 @@ class FlightController:
         if tgt is None or not self.offboard:
             # Armed with nothing to track: idle on the ground (thrust floor of the mixer).
             return mix(self.airframe, 0.0, (0.0, 0.0, 0.0))
+        return self.control(rpy_rad=rpy_rad, rates_radps=rates_radps, target=tgt)
+
+    def control(
+        self,
+        *,
+        rpy_rad: tuple[float, float, float],
+        rates_radps: tuple[float, float, float],
+        target: AttitudeTarget,
+    ) -> tuple[float, float, float, float]:
+        """One step of the attitude loop and mixer on a given target, whatever the mode
+        (the autopilot's position and failsafe modes call this directly)."""
+        tgt = target
         tau = self.attitude.update(
             rpy_rad,
             rates_radps,

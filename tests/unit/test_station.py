@@ -76,15 +76,20 @@ def test_mocap_loss_in_flight_is_a_failsafe_that_lands_and_never_emits_nan():
         feed(st, t, uav_z=0.5)
         out = st.step(t, uavs=flying, ugv=UGV)
     assert out.phase == Phase.TAKEOFF
-    events = []
+    events, requests = [], []
     for _ in range(60):  # the UAV's body disappears for 0.6 s
         t += 0.01
         feed(st, t, uav_z=0.5, skip=("uav1",))
         out = st.step(t, uavs=flying, ugv=UGV)
         events += out.events
+        requests += [r.action for r in out.requests]
         sp = out.setpoints["uav1"]
-        assert all(map(math.isfinite, (sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.thrust)))
+        if sp is not None:  # while the pose is still fresh enough to fly on
+            assert all(map(math.isfinite, (sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.thrust)))
         assert out.drive.speed_mps == 0.0
+    # Without its pose the GCS stops streaming and hands the UAV to its own landing.
+    assert out.setpoints["uav1"] is None
+    assert requests.count("land") == 1  # then retried once a second
     assert out.phase == Phase.LANDING
     assert st.mission.failsafes[0]["kind"] == "mocap_lost"
     assert [e.data["kind"] for e in events if e.kind == "failsafe"] == ["mocap_lost"]
