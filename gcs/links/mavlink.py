@@ -54,6 +54,8 @@ from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
 from gcs import frames  # noqa: E402
+from gcs.config import Follower  # noqa: E402
+from gcs.config import Mavlink as MavlinkConfig  # noqa: E402
 from gcs.control.position import AttitudeTarget, PositionReference  # noqa: E402
 from gcs.station import Request, UavStatus  # noqa: E402
 
@@ -518,7 +520,10 @@ class MavlinkLink:
         self._t0_ns = time.monotonic_ns()
 
         self._conn: Any = None
-        self._tx: Any = None
+        self._datagrams = False
+        # The encoder exists from the start so that a send before open() is a refused
+        # send (False), not an AttributeError; open() gives it the transport.
+        self._tx: Any = mavlink2.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
         self._rx: Any = None
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -555,7 +560,7 @@ class MavlinkLink:
         """monotonic_ns right after the newest vision pose left."""
 
     @classmethod
-    def from_config(cls, follower: Any, mavlink_cfg: Any) -> MavlinkLink:
+    def from_config(cls, follower: Follower, mavlink_cfg: MavlinkConfig) -> MavlinkLink:
         """A link for a ``[[team.followers]]`` entry with the ``[mavlink]`` section."""
         key = bytes.fromhex(mavlink_cfg.signing_key_hex) if mavlink_cfg.signing_key_hex else None
         return cls(
@@ -596,6 +601,7 @@ class MavlinkLink:
                     m.signing.allow_unsigned_callback = None
                 tx.signing.sign_outgoing = True
             self._conn, self._tx, self._rx = conn, tx, rx
+            self._datagrams = isinstance(conn, mavutil.mavudp)
             with self._lock:
                 self._accepting = True
             self._stop.clear()
@@ -669,6 +675,7 @@ class MavlinkLink:
                     self._send_heartbeat()
                     next_hb_ns = max(next_hb_ns + _HEARTBEAT_PERIOD_NS, now + _HEARTBEAT_PERIOD_NS // 2)
                 deadline = self._service_pending(now)
+                self._check_connection()
                 wait_s = min(_SELECT_S, max(0.0, (min(deadline, next_hb_ns) - time.monotonic_ns()) * 1e-9))
                 if fd is None or eof:
                     self._stop.wait(wait_s)
@@ -677,9 +684,8 @@ class MavlinkLink:
                 if readable and not self._drain() and stream:
                     eof = True
                     log.warning("link %s: TCP connection closed by the autopilot", self.name)
-                self._check_connection()
             except Exception:  # the reader must survive anything a peer sends
-                log.exception("link %s: reader error", self.name)
+                self._warn("reader", "link %s: reader error", self.name, exc_info=True)
                 self._stop.wait(_SELECT_S)
 
     def _drain(self) -> bool:
@@ -700,7 +706,19 @@ class MavlinkLink:
             if msgs:
                 for m in msgs:
                     self._dispatch(m, now)
+            if self._datagrams and rx.buf_len():
+                # A UDP datagram carries whole frames: a truncated one must not swallow
+                # the start of the next datagram.
+                self._n_malformed += 1
+                self._reset_parser()
         return got
+
+    def _reset_parser(self) -> None:
+        rx = self._rx
+        rx.buf = bytearray()
+        rx.buf_index = 0
+        rx.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        rx.have_prefix_error = False
 
     def _dispatch(self, m: Any, now: int) -> None:
         mtype = m.get_type()
@@ -764,11 +782,14 @@ class MavlinkLink:
             else:
                 log.warning("link %s: no heartbeat for %.1f s: link lost", self.name, self.heartbeat_timeout_s)
 
-    def _warn(self, key: str, fmt: str, *args: object) -> None:
+    def _warn(self, key: str, fmt: str, *args: object, exc_info: bool = False) -> bool:
+        """log.warning at most every few seconds per key; True when it logged."""
         now = time.monotonic()
-        if now - self._warned.get(key, -math.inf) >= _WARN_EVERY_S:
-            self._warned[key] = now
-            log.warning(fmt, *args)
+        if now - self._warned.get(key, -math.inf) < _WARN_EVERY_S:
+            return False
+        self._warned[key] = now
+        log.warning(fmt, *args, exc_info=exc_info)
+        return True
 
     # --- sending -----------------------------------------------------------------------
 
@@ -808,8 +829,10 @@ class MavlinkLink:
         return False
 
     def send_attitude_target(self, target: AttitudeTarget) -> bool:
-        """SET_ATTITUDE_TARGET from an ENU/FLU attitude: NED/FRD quaternion, thrust, body
-        yaw rate (FRD z = -FLU z), roll/pitch rates ignored. Returns True when sent."""
+        """SET_ATTITUDE_TARGET from an ENU/FLU attitude: NED/FRD quaternion (roll kept,
+        pitch and yaw rate negated, yaw = 90 deg - ENU yaw), thrust, body yaw rate =
+        -ENU yaw rate (FRD z points down; exact when level, where the heading rate and the
+        body z rate agree), roll/pitch rates ignored. Returns True when sent."""
         r, p, y, thrust, yr = target.roll_rad, target.pitch_rad, target.yaw_rad, target.thrust, target.yaw_rate_radps
         if not _finite(r, p, y, thrust, yr) or not 0.0 <= thrust <= 1.0:
             return self._reject_setpoint("attitude target")
@@ -1188,7 +1211,7 @@ class MavlinkLink:
         return self.command_long(mavlink2.MAV_CMD_REQUEST_MESSAGE, (float(msg_id),), name=f"request_message {msg_id}")
 
     def execute(self, request: Request) -> CommandHandle:
-        """The station's 'offboard' | 'arm' | 'disarm' as commands."""
+        """The station's 'offboard' | 'arm' | 'disarm' | 'land' as commands."""
         if request.vehicle != self.name:
             return _failed(request.action, -1, f"request for {request.vehicle!r} on link {self.name!r}")
         if request.action == "offboard":
@@ -1197,6 +1220,8 @@ class MavlinkLink:
             return self.arm()
         if request.action == "disarm":
             return self.disarm()
+        if request.action == "land":
+            return self.land()
         return _failed(request.action, -1, f"unknown action {request.action!r}")
 
     # --- parameters ----------------------------------------------------------------------
@@ -1276,10 +1301,9 @@ class MavlinkLink:
         if pp.set_value is None:
             pp.handle._finish(result=mavlink2.MAV_RESULT_ACCEPTED, value=value)
             return
-        # Compare as the wire carries it (float32), so 0.1 matches its echo.
-        want = struct.unpack("<f", struct.pack("<f", pp.wire_value))[0]
-        got = struct.unpack("<f", struct.pack("<f", m.param_value))[0]
-        if want == got or (math.isnan(want) and math.isnan(got)):
+        # Compare the float32 bytes the wire carries: 0.1 matches its echo, and PX4's
+        # byte-wise integers compare exactly.
+        if struct.pack("<f", pp.wire_value) == struct.pack("<f", m.param_value):
             pp.handle._finish(result=mavlink2.MAV_RESULT_ACCEPTED, value=value)
         else:
             pp.handle._finish(result=mavlink2.MAV_RESULT_DENIED, error="rejected", value=value)
@@ -1360,8 +1384,10 @@ class MavlinkLink:
         sys_st, bat = latest.get("SYS_STATUS"), latest.get("BATTERY_STATUS")
         if bat and (not sys_st or bat[1] >= sys_st[1]):
             m = bat[0]
-            if m.voltages and m.voltages[0] != 0xFFFF:
-                volt = m.voltages[0] * 1e-3
+            # Per-cell voltages, unused cells UINT16_MAX; or the total alone in cell 0.
+            cells = [v for v in m.voltages if v != 0xFFFF]
+            if cells:
+                volt = sum(cells) * 1e-3
             if m.battery_remaining >= 0:
                 remaining = m.battery_remaining * 1e-2
         elif sys_st:
