@@ -20,7 +20,9 @@ from __future__ import annotations
 
 import json
 import logging
+import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Generic, TypeVar
 
@@ -53,6 +55,28 @@ class ZenohSettings:
         conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
         return conf
+
+
+class _NotifyingQueue:
+    """A bounded queue filled by a Zenoh callback that only appends and sets an event
+    (it calls nothing of Zenoh), so a loop can wake the moment a sample arrives
+    instead of at its next tick. Keeps the arrival time of the newest sample."""
+
+    def __init__(self, depth: int, event: threading.Event) -> None:
+        self._q: deque = deque(maxlen=depth)
+        self._event = event
+        self.last_arrival_ns = 0
+
+    def __call__(self, sample: zenoh.Sample) -> None:
+        self.last_arrival_ns = time.monotonic_ns()
+        self._q.append(sample)
+        self._event.set()
+
+    def try_recv(self):
+        try:
+            return self._q.popleft()
+        except IndexError:
+            return None
 
 
 @dataclass
@@ -92,6 +116,11 @@ class Subscription(Generic[M]):
     def latest(self) -> M | None:
         got = self.drain()
         return got[-1] if got else None
+
+    @property
+    def last_arrival_ns(self) -> int:
+        """Arrival time of the newest sample (notifying subscriptions only; else 0)."""
+        return getattr(self._sub, "last_arrival_ns", 0)
 
 
 class Publisher(Generic[M]):
@@ -188,6 +217,13 @@ class Bus:
         sub = self.session.declare_subscriber(key, zenoh.handlers.RingChannel(depth))
         self._entities.append(sub)
         return Subscription(key=key, schema=schema, _sub=sub)
+
+    def subscribe_notify(self, key: str, schema: type[M], event: threading.Event, *, depth: int = 16) -> Subscription[M]:
+        """Like :meth:`subscribe`, and ``event`` is set when a sample arrives."""
+        queue = _NotifyingQueue(depth, event)
+        sub = self.session.declare_subscriber(key, queue)
+        self._entities.append(sub)
+        return Subscription(key=key, schema=schema, _sub=queue)
 
     def watch_alive(self, key: str | None = None) -> AliveWatch:
         sub = self.session.liveliness().declare_subscriber(

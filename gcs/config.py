@@ -51,6 +51,11 @@ class Deployment(_S):
 
 class Rates(_S):
     gcs_hz: Annotated[float, msgspec.Meta(ge=10, le=1000)]
+    """Timer rate of the GCS cycle (with gcs_trigger = "mocap": its floor, when
+    frames stop)."""
+    gcs_trigger: Literal["mocap", "timer"]
+    """mocap: a cycle runs as soon as a complete mocap frame has arrived (lowest
+    latency, the loop runs at the mocap rate); timer: at gcs_hz on the clock."""
     attitude_hz: Annotated[float, msgspec.Meta(ge=100, le=2000)]
     physics_hz: Annotated[float, msgspec.Meta(ge=200, le=5000)]
     ugv_hz: Annotated[float, msgspec.Meta(ge=20, le=1000)]

@@ -25,12 +25,14 @@ from gcs.links.mavlink import MavlinkLink
 from gcs.metrics import MetricsAccumulator, metrics_document
 from gcs.mission import Phase
 from gcs.recorder import RunRecorder, default_run_dir
-from gcs.runtime import FixedRateLoop, install_stop_signals, load_config_or_exit, ready
+from gcs.runtime import CycleStats, FixedRateLoop, install_stop_signals, load_config_or_exit, ready
 from gcs.schemas import DriveCmd, GcsStatus, MocapPose, Truth, UgvState
 from gcs.station import Station, StationOutput, UgvStatus
 
 log = logging.getLogger("tandem.gcs")
 
+# A frame missing a body (occluded, dropped) is used this long after its first body.
+_PARTIAL_FRAME_WAIT_NS = 2_000_000
 # After done/aborted the loop runs this much longer so the last disarm acks arrive.
 _LINGER_S = 0.5
 _STATUS_HZ = 5.0
@@ -43,6 +45,58 @@ class GcsResult:
     out_dir: pathlib.Path
     loop_stats: dict
     counters: dict = field(default_factory=dict)
+
+
+class FrameGate:
+    """When a mocap-triggered cycle runs: as soon as every body of the newest frame has
+    arrived; ``partial_wait_ns`` after that frame's first body when one is missing
+    (occluded); at the watchdog, ``watchdog_ns`` after the last cycle, when frames stop.
+
+    ``due()`` returns the trigger time (the frame's completing arrival, or the deadline)
+    that the cycle's wake-up latency is measured from.
+    """
+
+    def __init__(self, bodies, *, partial_wait_ns: int, watchdog_ns: int) -> None:
+        self.bodies = frozenset(bodies)
+        self.partial_wait_ns = partial_wait_ns
+        self.watchdog_ns = watchdog_ns
+        self._buf: list[MocapPose] = []
+        self._seq: int | None = None
+        self._seen: set[str] = set()
+        self._first_ns = 0
+        self._last_ns = 0
+        self._last_cycle_ns = time.monotonic_ns()
+        self.partial_frames = 0
+
+    def offer(self, pose: MocapPose, arrival_ns: int) -> None:
+        self._buf.append(pose)
+        if self._seq is None or pose.seq > self._seq:
+            self._seq, self._seen, self._first_ns = pose.seq, set(), arrival_ns
+        if pose.seq == self._seq:
+            self._seen.add(pose.body)
+            self._last_ns = arrival_ns
+
+    def due(self, now_ns: int) -> int | None:
+        if self._seq is not None and self._seen:
+            if self._seen >= self.bodies:
+                return self._last_ns
+            if now_ns - self._first_ns >= self.partial_wait_ns:
+                self.partial_frames += 1
+                return self._first_ns + self.partial_wait_ns
+        deadline = self._last_cycle_ns + self.watchdog_ns
+        return deadline if now_ns >= deadline else None
+
+    def timeout_s(self, now_ns: int) -> float:
+        t = self._last_cycle_ns + self.watchdog_ns
+        if self._seq is not None and self._seen:
+            t = min(t, self._first_ns + self.partial_wait_ns)
+        return max(0.0, (t - now_ns) / 1e9)
+
+    def take(self, now_ns: int) -> list[MocapPose]:
+        out, self._buf = self._buf, []
+        self._seen = set()
+        self._last_cycle_ns = now_ns
+        return out
 
 
 def _formation_params(cfg: Config):
@@ -83,7 +137,7 @@ class Gcs:
         links: dict[str, MavlinkLink] = {}
         rec = RunRecorder(self.out_dir)
         wall0 = time.monotonic()
-        loop = FixedRateLoop(cfg.rates.gcs_hz)
+        loop = FixedRateLoop(cfg.rates.gcs_hz) if cfg.rates.gcs_trigger == "timer" else CycleStats()
         completed = False
         t_end_phase: float | None = None
         sim_t0: float | None = None
@@ -92,7 +146,16 @@ class Gcs:
                 k = bus.keys
                 ugv = cfg.ugv.name
                 bodies = [ugv, *(f.name for f in cfg.team.followers)]
-                poses = {b: bus.subscribe(k.mocap_pose(b), MocapPose, depth=16) for b in bodies}
+                wake = threading.Event()
+                if cfg.rates.gcs_trigger == "mocap":
+                    poses = {b: bus.subscribe_notify(k.mocap_pose(b), MocapPose, wake, depth=16) for b in bodies}
+                else:
+                    poses = {b: bus.subscribe(k.mocap_pose(b), MocapPose, depth=16) for b in bodies}
+                gate = FrameGate(
+                    bodies,
+                    partial_wait_ns=_PARTIAL_FRAME_WAIT_NS,
+                    watchdog_ns=int(1.5e9 / cfg.rates.gcs_hz),
+                )
                 truth = bus.subscribe(k.truth_all(), Truth, depth=64)
                 ugv_state = bus.subscribe(k.ugv_state(ugv), UgvState, depth=1)
                 alive = bus.watch_alive()
@@ -119,21 +182,40 @@ class Gcs:
                 status_every = max(1, round(cfg.rates.gcs_hz / _STATUS_HZ))
                 viewer_every = max(1, int(cfg.rates.gcs_hz // 33))
                 while not stop.is_set():
-                    loop.wait(stop)
-                    loop.begin()
+                    if cfg.rates.gcs_trigger == "mocap":
+                        # Cycle the moment a whole frame is in (latency), or on the
+                        # watchdog when frames stop (the failsafes must still run).
+                        while True:
+                            now_ns = time.monotonic_ns()
+                            for sub in poses.values():
+                                for p in sub.drain():
+                                    gate.offer(p, sub.last_arrival_ns)
+                            trigger_ns = gate.due(now_ns)
+                            if trigger_ns is not None or stop.is_set():
+                                break
+                            wake.wait(gate.timeout_s(now_ns))
+                            wake.clear()
+                        samples = gate.take(now_ns)
+                    else:
+                        trigger_ns = loop.wait(stop)
+                        samples = [p for sub in poses.values() for p in sub.drain()]
+                    loop.begin(trigger_ns)
                     now_ns = time.monotonic_ns()
                     t = now_ns / 1e9
                     # --- inputs
-                    for body, sub in poses.items():
-                        for p in sub.drain():
-                            self._raw[body] = p
-                            self._rate[body].append(now_ns)
-                            ok = self.station.on_mocap(
-                                body, p.t_ns / 1e9, p.position_m, p.quaternion_wxyz, tracking_valid=p.tracking_valid
-                            )
-                            if ok and body in links and p.t_ns - self._last_vision_ns[body] >= self._vision_period_ns:
-                                self._last_vision_ns[body] = p.t_ns
-                                links[body].send_vision_pose(p.t_ns, p.position_m, p.quaternion_wxyz)
+                    vision: list[MocapPose] = []
+                    for p in samples:
+                        body = p.body
+                        if body not in poses:
+                            continue
+                        self._raw[body] = p
+                        self._rate[body].append(now_ns)
+                        ok = self.station.on_mocap(
+                            body, p.t_ns / 1e9, p.position_m, p.quaternion_wxyz, tracking_valid=p.tracking_valid
+                        )
+                        if ok and body in links and p.t_ns - self._last_vision_ns[body] >= self._vision_period_ns:
+                            self._last_vision_ns[body] = p.t_ns
+                            vision.append(p)
                     for tr in truth.drain():
                         self._truth[tr.vehicle] = tr
                     st = ugv_state.latest()
@@ -145,6 +227,9 @@ class Gcs:
                     # --- the cycle
                     out = self.station.step(t, uavs=uav_status, ugv=UgvStatus(alive=ugv_alive, speed_mps=speed))
                     self._act(out, links, drive_pub, now_ns)
+                    # Vision after the setpoints: it is not on the mocap->setpoint path.
+                    for p in vision:
+                        links[p.body].send_vision_pose(p.t_ns, p.position_m, p.quaternion_wxyz)
                     loop.end()
                     # --- recording (after the cycle's outputs are on the wire)
                     if sim_t0 is None and out.phase != Phase.PREFLIGHT:

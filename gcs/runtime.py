@@ -27,45 +27,21 @@ def install_stop_signals() -> threading.Event:
     return stop
 
 
-class FixedRateLoop:
-    """Ticks at a fixed rate on ``time.monotonic_ns``, without drift: each deadline is
-    the previous one plus the period, and a cycle that overran skips the ticks it
-    missed (counted) rather than running them back to back.
+class CycleStats:
+    """Compute time of each cycle (``begin()``..``end()``) and its wake-up latency (from
+    the trigger — a deadline or a sample's arrival — to ``begin()``): the two figures a
+    control loop is judged by."""
 
-    Records the compute time of each cycle (``begin()``..``end()``) and the wake-up
-    jitter, the two figures a control loop is judged by.
-    """
-
-    def __init__(self, rate_hz: float, *, history: int = 6000) -> None:
-        self.period_ns = int(round(1e9 / rate_hz))
-        self._next = time.monotonic_ns()
-        self.overruns = 0
+    def __init__(self, *, history: int = 6000) -> None:
         self.cycles = 0
         self._cycle_ns: deque[int] = deque(maxlen=history)
         self._jitter_ns: deque[int] = deque(maxlen=history)
         self._t_begin = 0
 
-    def wait(self, stop: threading.Event | None = None) -> int:
-        """Sleep to the next deadline; returns the deadline (monotonic ns)."""
-        self._next += self.period_ns
-        now = time.monotonic_ns()
-        if now > self._next:
-            missed = (now - self._next) // self.period_ns
-            if missed:
-                self.overruns += int(missed)
-                self._next += missed * self.period_ns
-        delay = (self._next - now) / 1e9
-        if delay > 0:
-            if stop is not None:
-                stop.wait(delay)
-            else:
-                time.sleep(delay)
-        woke = time.monotonic_ns()
-        self._jitter_ns.append(woke - self._next)
-        return self._next
-
-    def begin(self) -> int:
+    def begin(self, trigger_ns: int | None = None) -> int:
         self._t_begin = time.monotonic_ns()
+        if trigger_ns is not None:
+            self._jitter_ns.append(self._t_begin - trigger_ns)
         return self._t_begin
 
     def end(self) -> int:
@@ -87,12 +63,42 @@ class FixedRateLoop:
                 "max": float(a.max()),
             }
 
-        return {
-            "cycles": self.cycles,
-            "overruns": self.overruns,
-            "cycle_us": pct(self._cycle_ns),
-            "jitter_us": pct(self._jitter_ns),
-        }
+        return {"cycles": self.cycles, "cycle_us": pct(self._cycle_ns), "jitter_us": pct(self._jitter_ns)}
+
+
+class FixedRateLoop(CycleStats):
+    """Ticks at a fixed rate on ``time.monotonic_ns``, without drift: each deadline is
+    the previous one plus the period, and a cycle that overran skips the ticks it
+    missed (counted) rather than running them back to back."""
+
+    def __init__(self, rate_hz: float, *, history: int = 6000) -> None:
+        super().__init__(history=history)
+        self.period_ns = int(round(1e9 / rate_hz))
+        self._next = time.monotonic_ns()
+        self.overruns = 0
+
+    def wait(self, stop: threading.Event | None = None) -> int:
+        """Sleep to the next deadline; returns the deadline (monotonic ns)."""
+        self._next += self.period_ns
+        now = time.monotonic_ns()
+        if now > self._next:
+            missed = (now - self._next) // self.period_ns
+            if missed:
+                self.overruns += int(missed)
+                self._next += missed * self.period_ns
+        delay = (self._next - now) / 1e9
+        if delay > 0:
+            if stop is not None:
+                stop.wait(delay)
+            else:
+                time.sleep(delay)
+        return self._next
+
+    def begin(self, trigger_ns: int | None = None) -> int:
+        return super().begin(self._next if trigger_ns is None else trigger_ns)
+
+    def stats(self) -> dict:
+        return {**super().stats(), "overruns": self.overruns}
 
 
 def load_config_or_exit(path: str | pathlib.Path | None, *, prog: str) -> Config:

@@ -156,9 +156,14 @@ def simulate(
 
         recorder = RunRecorder(out_dir)
 
-    pending: list[tuple[float, int, MocapSample]] = []  # arrival-ordered heap
+    pending: list[tuple[float, int, list[MocapSample]]] = []  # frames, arrival-ordered heap
     mocap_period = mocap.period_s
     next_mocap = 0.0
+    frame_no = 0
+    by_mocap = r.gcs_trigger == "mocap"
+    # With frames clocking the GCS, a cycle still runs when they stop (failsafes).
+    watchdog_steps = int(1.5 * n_gcs)
+    last_cycle_k = -watchdog_steps
     drive_speed = drive_steer = 0.0
     imu_rate_sd = cfg.sim.imu_rate_noise_radps
     imu_att_sd = cfg.sim.imu_attitude_noise_rad
@@ -170,24 +175,27 @@ def simulate(
             t = k * dt
             if t >= next_mocap - 1e-12:
                 next_mocap += mocap_period
-                ugv_q = quat_from_euler(0.0, 0.0, ugv.yaw_rad)
-                smp = mocap.sample(u.name, t, (ugv.x_m, ugv.y_m, UGV_BODY_HEIGHT_M), ugv_q)
-                if smp is not None:
-                    heapq.heappush(pending, (smp.t_arrival_s, smp.seq, smp))
+                frame_no += 1
+                bodies = {u.name: ((ugv.x_m, ugv.y_m, UGV_BODY_HEIGHT_M), quat_from_euler(0.0, 0.0, ugv.yaw_rad))}
                 for uv in uavs:
-                    q = uv.quad
-                    smp = mocap.sample(uv.name, t, q.position_m, q.quaternion_wxyz)
-                    if smp is not None:
-                        heapq.heappush(pending, (smp.t_arrival_s, smp.seq, smp))
-            if k % n_gcs == 0:
+                    bodies[uv.name] = (uv.quad.position_m, uv.quad.quaternion_wxyz)
+                samples = mocap.frame(t, bodies)
+                if samples:
+                    heapq.heappush(pending, (samples[0].t_arrival_s, frame_no, samples))
+            if by_mocap:
+                gcs_now = (bool(pending) and pending[0][0] <= t) or k - last_cycle_k >= watchdog_steps
+            else:
+                gcs_now = k % n_gcs == 0
+            if gcs_now:
+                last_cycle_k = k
                 statuses = {
                     uv.name: UavStatus(connected=True, armed=uv.fc.armed, offboard=uv.fc.offboard, landed=uv.quad.landed)
                     for uv in uavs
                 }
                 c0 = time.perf_counter_ns() if cycle_ns is not None else 0
                 while pending and pending[0][0] <= t:
-                    _, _, smp = heapq.heappop(pending)
-                    station.on_mocap(smp.body, smp.t_exposure_s, smp.position_m, smp.quaternion_wxyz)
+                    for smp in heapq.heappop(pending)[2]:
+                        station.on_mocap(smp.body, smp.t_exposure_s, smp.position_m, smp.quaternion_wxyz)
                 out = station.step(t, uavs=statuses, ugv=UgvStatus(alive=True, speed_mps=ugv.speed_mps))
                 if cycle_ns is not None:
                     cycle_ns.append(time.perf_counter_ns() - c0)

@@ -190,6 +190,7 @@ class Station:
             auto_start=m.auto_start,
         )
         self.dt_s = 1.0 / cfg.rates.gcs_hz
+        self._t_prev: float | None = None
         self._coop_t0: float | None = None
         self._last_steer = 0.0
         self.mocap_rejected = 0
@@ -221,6 +222,11 @@ class Station:
     # --- the cycle ---------------------------------------------------------------
 
     def step(self, t_s: float, *, uavs: dict[str, UavStatus], ugv: UgvStatus) -> StationOutput:
+        # The cycle may be clocked by mocap frames or a timer: integrate over the real
+        # interval, bounded so a stall does not kick the integrators.
+        if self._t_prev is not None:
+            self.dt_s = min(max(t_s - self._t_prev, 1e-4), 0.05)
+        self._t_prev = t_s
         ests = {name: est.estimate(t_s) for name, est in self.estimators.items()}
         leader = ests[self.ugv_name]
         phase_before = self.mission.phase

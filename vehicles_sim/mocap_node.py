@@ -35,7 +35,7 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
         sub = bus.subscribe(keys.truth_all(), Truth, depth=64)
         pubs = {b: bus.publisher(keys.mocap_pose(b), MocapPose) for b in bodies}
         latest: dict[str, Truth] = {}
-        pending: list[tuple[int, int, MocapSample]] = []
+        pending: list[tuple[int, int, list[MocapSample]]] = []
         frame = 0
         next_frame = time.monotonic_ns()
         ready(f"mocap up: {len(bodies)} bodies at {cfg.mocap.rate_hz:g} Hz")
@@ -55,28 +55,30 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
                 next_frame += period_ns
                 if next_frame < now:  # overran: skip frames, as a camera system would
                     next_frame = now + period_ns
+                fresh = {}
                 for body, tr in latest.items():
                     age = t_e - tr.t_ns
                     if age > _TRUTH_MAX_AGE_NS:
                         continue
                     dt = age / 1e9
                     p, v = tr.position_m, tr.velocity_mps
-                    pos = (p[0] + v[0] * dt, p[1] + v[1] * dt, p[2] + v[2] * dt)
-                    smp = model.sample(body, t_e / 1e9, pos, tr.quaternion_wxyz)
-                    if smp is not None:
-                        heapq.heappush(pending, (int(smp.t_arrival_s * 1e9), smp.seq, smp))
+                    fresh[body] = ((p[0] + v[0] * dt, p[1] + v[1] * dt, p[2] + v[2] * dt), tr.quaternion_wxyz)
+                samples = model.frame(t_e / 1e9, fresh)
+                if samples:
+                    heapq.heappush(pending, (int(samples[0].t_arrival_s * 1e9), frame, samples))
             while pending and pending[0][0] <= now:
-                _, _, smp = heapq.heappop(pending)
-                pubs[smp.body].put(
-                    MocapPose(
-                        t_ns=int(round(smp.t_exposure_s * 1e9)),
-                        seq=frame,
-                        body=smp.body,
-                        position_m=smp.position_m,
-                        quaternion_wxyz=smp.quaternion_wxyz,
-                        tracking_valid=smp.tracking_valid,
+                _, seq, samples = heapq.heappop(pending)
+                for smp in samples:  # a frame's bodies go out back to back, as one NatNet packet
+                    pubs[smp.body].put(
+                        MocapPose(
+                            t_ns=int(round(smp.t_exposure_s * 1e9)),
+                            seq=seq,
+                            body=smp.body,
+                            position_m=smp.position_m,
+                            quaternion_wxyz=smp.quaternion_wxyz,
+                            tracking_valid=smp.tracking_valid,
+                        )
                     )
-                )
     return 0
 
 

@@ -53,6 +53,22 @@ class MocapModel:
     def period_s(self) -> float:
         return 1.0 / self.params.rate_hz
 
+    def frame(
+        self,
+        t_s: float,
+        bodies: dict[str, tuple[tuple[float, float, float], tuple[float, float, float, float]]],
+    ) -> list[MocapSample]:
+        """One frame exposed at ``t_s`` of every body (name -> (position, wxyz)); all
+        reach the workstation together, as a NatNet frame packet does. Dropped
+        (occluded) bodies are missing from the list."""
+        arrival = t_s + self.params.latency_s + self.params.jitter_s * float(self._rng.random())
+        out = []
+        for body, (pos, q) in bodies.items():
+            s = self._sample(body, t_s, pos, q, arrival)
+            if s is not None:
+                out.append(s)
+        return out
+
     def sample(
         self,
         body: str,
@@ -61,12 +77,16 @@ class MocapModel:
         quaternion_wxyz: tuple[float, float, float, float],
     ) -> MocapSample | None:
         """One frame of one body exposed at ``t_s``; None when the frame is dropped."""
+        arrival = t_s + self.params.latency_s + self.params.jitter_s * float(self._rng.random())
+        return self._sample(body, t_s, position_m, quaternion_wxyz, arrival)
+
+    def _sample(self, body, t_s, position_m, quaternion_wxyz, arrival: float) -> MocapSample | None:
         p = self.params
         self._seq += 1
-        # One draw per frame, always the same count, so that a change of one
-        # probability does not reshuffle every later sample.
-        # Plain floats: numpy scalars would leak into messages and slow the arithmetic.
-        u_drop, u_out, jit = self._rng.random(3).tolist()
+        # The same number of draws per sample whatever happens, so that a change of one
+        # probability does not reshuffle every later sample. Plain floats: numpy
+        # scalars would leak into messages and slow the arithmetic.
+        u_drop, u_out = self._rng.random(2).tolist()
         n = self._rng.standard_normal(6).tolist()
         if u_drop < p.dropout_probability:
             self.dropped += 1
@@ -82,7 +102,6 @@ class MocapModel:
         rx, ry, rz = 0.5 * a * n[3], 0.5 * a * n[4], 0.5 * a * n[5]
         dq = (math.sqrt(max(0.0, 1.0 - rx * rx - ry * ry - rz * rz)), rx, ry, rz)
         q = quat_normalize(quat_multiply(quaternion_wxyz, dq))
-        arrival = t_s + p.latency_s + p.jitter_s * jit
         return MocapSample(
             body=body,
             seq=self._seq,
