@@ -28,6 +28,7 @@ from gcs.recorder import RunRecorder, default_run_dir
 from gcs.runtime import CycleStats, FixedRateLoop, install_stop_signals, load_config_or_exit, ready
 from gcs.schemas import DriveCmd, GcsStatus, MocapPose, Truth, UgvState
 from gcs.station import Station, StationOutput, UgvStatus
+from gcs.trace import Trace
 
 log = logging.getLogger("tandem.gcs")
 
@@ -138,6 +139,7 @@ class Gcs:
         rec = RunRecorder(self.out_dir)
         wall0 = time.monotonic()
         loop = FixedRateLoop(cfg.rates.gcs_hz) if cfg.rates.gcs_trigger == "timer" else CycleStats()
+        trace = Trace("gcs")
         completed = False
         t_end_phase: float | None = None
         sim_t0: float | None = None
@@ -227,6 +229,9 @@ class Gcs:
                     # --- the cycle
                     out = self.station.step(t, uavs=uav_status, ugv=UgvStatus(alive=ugv_alive, speed_mps=speed))
                     self._act(out, links, drive_pub, now_ns)
+                    if trace.enabled:
+                        trace("cycle", max((p.seq for p in samples), default=-1), self._drive_seq,
+                              time.monotonic_ns(), *(links[f.name].last_setpoint_seq for f in cfg.team.followers))
                     # Vision after the setpoints: it is not on the mocap->setpoint path.
                     for p in vision:
                         links[p.body].send_vision_pose(p.t_ns, p.position_m, p.quaternion_wxyz)
@@ -268,6 +273,7 @@ class Gcs:
                 drive_pub.put(DriveCmd(t_ns=time.monotonic_ns(), seq=self._drive_seq, speed_mps=0.0, steer_rad=0.0,
                                        valid_for_ms=self.cfg.ugv.command_valid_for_ms))
         finally:
+            trace.close()
             for link in links.values():
                 link.close()
             if self.viewer is not None:

@@ -19,6 +19,7 @@ import numpy as np
 from gcs.bus import Bus, zenoh_settings
 from gcs.runtime import install_stop_signals, load_config_or_exit, ready
 from gcs.schemas import MocapPose, Truth
+from gcs.trace import Trace
 from vehicles_sim.models.mocap import MocapModel, MocapSample
 from vehicles_sim.params import mocap_params
 
@@ -30,6 +31,7 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
     bodies = {cfg.ugv.name, *(f.name for f in cfg.team.followers)}
     model = MocapModel(mocap_params(cfg), rng=np.random.default_rng(cfg.sim.seed + 7919))
     period_ns = int(round(1e9 / cfg.mocap.rate_hz))
+    trace = Trace("mocap")
     with Bus(zenoh_settings(cfg, role="mocap"), deployment=cfg.deployment.name, node="mocap") as bus:
         keys = bus.keys
         sub = bus.subscribe(keys.truth_all(), Truth, depth=64)
@@ -68,6 +70,7 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
                     heapq.heappush(pending, (int(samples[0].t_arrival_s * 1e9), frame, samples))
             while pending and pending[0][0] <= now:
                 _, seq, samples = heapq.heappop(pending)
+                trace("pub", seq, time.monotonic_ns())
                 for smp in samples:  # a frame's bodies go out back to back, as one NatNet packet
                     pubs[smp.body].put(
                         MocapPose(
@@ -79,6 +82,7 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
                             tracking_valid=smp.tracking_valid,
                         )
                     )
+    trace.close()
     return 0
 
 

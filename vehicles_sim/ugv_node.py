@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import math
 import pathlib
+import threading
 import time
 
 from gcs.bus import Bus, zenoh_settings
@@ -19,6 +20,7 @@ from gcs.control.trajectory import Path
 from gcs.frames import quat_from_euler
 from gcs.runtime import FixedRateLoop, install_stop_signals, load_config_or_exit, ready
 from gcs.schemas import DriveCmd, Truth, UgvState
+from gcs.trace import Trace
 from vehicles_sim.models.bicycle import BODY_HEIGHT_M, Bicycle
 from vehicles_sim.params import bicycle_params
 
@@ -71,7 +73,10 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
     name = cfg.ugv.name
     with Bus(zenoh_settings(cfg, role="ugv"), deployment=cfg.deployment.name, node=name) as bus:
         keys = bus.keys
-        sub = bus.subscribe(keys.drive(name), DriveCmd, depth=1)
+        # Notifying (callback-fed) only to learn each command's arrival time; the loop
+        # still takes the newest at its own rate.
+        sub = bus.subscribe_notify(keys.drive(name), DriveCmd, threading.Event(), depth=1)
+        trace = Trace(name)
         pub_state = bus.publisher(keys.ugv_state(name), UgvState)
         pub_truth = bus.publisher(keys.truth(name), Truth)
         loop = FixedRateLoop(cfg.rates.ugv_hz)
@@ -85,6 +90,7 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
             now = time.monotonic_ns()
             cmd = sub.latest()
             if cmd is not None:
+                trace("drive", cmd.seq, sub.last_arrival_ns)
                 node.on_command(cmd, now)
             node.step(now)
             m = node.model
@@ -112,6 +118,7 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
                         commands_rejected=node.rejected + sub.malformed,
                     )
                 )
+        trace.close()
     return 0
 
 

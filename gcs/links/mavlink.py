@@ -555,6 +555,8 @@ class MavlinkLink:
         self._warned: dict[str, float] = {}
 
         self.last_setpoint_ns = 0
+        self.last_tx_seq = 0
+        self.last_setpoint_seq = -1
         """monotonic_ns right after the newest setpoint left (for latency benchmarks)."""
         self.last_vision_ns = 0
         """monotonic_ns right after the newest vision pose left."""
@@ -809,6 +811,7 @@ class MavlinkLink:
                 if ts > tx.signing.timestamp:
                     tx.signing.timestamp = ts
             tx.send(msg)
+            self.last_tx_seq = (tx.seq - 1) & 0xFF  # the packet's MAVLink seq (for tracing)
             self._n_sent += 1
             if command:
                 self._n_commands += 1
@@ -852,6 +855,7 @@ class MavlinkLink:
         if t:
             self._n_setpoints += 1
             self.last_setpoint_ns = t
+            self.last_setpoint_seq = self.last_tx_seq
         return bool(t)
 
     def send_position_target(self, ref: PositionReference) -> bool:
@@ -914,6 +918,7 @@ class MavlinkLink:
         if t:
             self._n_setpoints += 1
             self.last_setpoint_ns = t
+            self.last_setpoint_seq = self.last_tx_seq
         return bool(t)
 
     def _pose_ned(self, position_m: Sequence[float], quaternion_wxyz: Sequence[float]) -> tuple[Vec3, Quat] | None:
