@@ -1,0 +1,42 @@
+"""When a mocap-triggered GCS cycle runs (gcs/gcs_node.FrameGate)."""
+
+from gcs.gcs_node import FrameGate
+from gcs.schemas import MocapPose
+
+MS = 1_000_000
+
+
+def pose(body, seq):
+    return MocapPose(t_ns=seq * 8 * MS, seq=seq, body=body, position_m=(0.0, 0.0, 0.0),
+                     quaternion_wxyz=(1.0, 0.0, 0.0, 0.0), tracking_valid=True)
+
+
+def test_complete_frame_triggers_at_its_last_arrival():
+    g = FrameGate({"ugv1", "uav1"}, partial_wait_ns=2 * MS, watchdog_ns=15 * MS)
+    g.take(95 * MS)
+    g.offer(pose("ugv1", 1), 100 * MS)
+    assert g.due(100 * MS) is None
+    assert g.timeout_s(100 * MS) == 0.002  # waits at most the partial-frame time
+    g.offer(pose("uav1", 1), 100 * MS + 50_000)
+    assert g.due(100 * MS + 60_000) == 100 * MS + 50_000
+    got = g.take(100 * MS + 60_000)
+    assert [p.body for p in got] == ["ugv1", "uav1"]
+    assert g.due(100 * MS + 70_000) is None
+
+
+def test_partial_frame_waits_then_goes_and_watchdog_runs_without_frames():
+    g = FrameGate({"ugv1", "uav1"}, partial_wait_ns=2 * MS, watchdog_ns=15 * MS)
+    g.take(0)
+    g.offer(pose("ugv1", 7), 10 * MS)  # uav1 occluded in frame 7
+    assert g.due(11 * MS) is None
+    assert g.due(12 * MS) == 12 * MS
+    assert g.partial_frames == 1
+    g.take(12 * MS)
+    assert g.due(20 * MS) is None
+    assert g.due(27 * MS) == 27 * MS  # 15 ms after the last cycle with no frame at all
+    # A newer frame supersedes an incomplete older one.
+    g.take(27 * MS)
+    g.offer(pose("uav1", 8), 30 * MS)
+    g.offer(pose("ugv1", 9), 31 * MS)
+    g.offer(pose("uav1", 9), 31 * MS + 10)
+    assert g.due(31 * MS + 20) == 31 * MS + 10
