@@ -286,13 +286,19 @@ class Station:
         ph = self.mission.phase
         if ph in (Phase.PREFLIGHT, Phase.DONE, Phase.ABORTED):
             return
-        for name, e in ests.items():
+        # Only a body the current phase flies on counts: the UGV's pose matters while the
+        # formation follows it, a UAV's while it is (or may be) in the air.
+        watched = [n for n in self.followers] if ph in AIRBORNE else []
+        if ph in (Phase.JOIN, Phase.COOPERATIVE, Phase.STOP):
+            watched.append(self.ugv_name)
+        for name in watched:
+            e = ests[name]
             if not e.healthy:
                 self.mission.failsafe(t_s, "mocap_lost", f"{name}: no mocap for {e.age_s:.2f} s")
                 return
         if not connected:
             self.mission.failsafe(t_s, "uav_link_lost", "a UAV's heartbeat timed out")
-        elif not ugv.alive and ph != Phase.LANDING:
+        elif not ugv.alive and ph in (Phase.JOIN, Phase.COOPERATIVE, Phase.STOP):
             self.mission.failsafe(t_s, "ugv_lost", f"{self.ugv_name} liveliness lost")
 
     def _takeoff_done(self, t_s: float, f: _Follower) -> bool:
