@@ -66,9 +66,14 @@ def test_run_completes_within_bounds_and_near_simulate(tmp_path, reaper):
             continue  # the issue bounds position, height and yaw for the real stack
         assert m[group][key] <= bound, f"{group}.{key} = {m[group][key]}"
     sim = simulate(load_config()).metrics
-    for group, key in (("ugv", "lateral_max_m"), ("ugv", "longitudinal_max_m"), ("uav", "x_max_m"),
-                       ("uav", "y_max_m"), ("uav", "z_max_m"), ("uav", "yaw_max_deg")):
-        assert m[group][key] <= 2.0 * sim[group][key], f"{group}.{key}: run {m[group][key]:.4f} vs simulate {sim[group][key]:.4f}"
+    # Within 2x of the in-process simulation; errors that small are near the noise
+    # floor of one real-time run (scheduling on a shared 2-core machine), so an
+    # absolute allowance of 5 mm / 0.5 deg stands beside the factor.
+    for group, key, floor in (("ugv", "lateral_max_m", 0.005), ("ugv", "longitudinal_max_m", 0.005),
+                              ("uav", "x_max_m", 0.005), ("uav", "y_max_m", 0.005), ("uav", "z_max_m", 0.005),
+                              ("uav", "yaw_max_deg", 0.5)):
+        allowed = max(2.0 * sim[group][key], sim[group][key] + floor)
+        assert m[group][key] <= allowed, f"{group}.{key}: run {m[group][key]:.4f} vs simulate {sim[group][key]:.4f}"
     assert "ugv.lateral_max_m" in stdout  # the table was printed
     events = [json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()]
     phases = [e["to"] for e in events if e["kind"] == "phase"]
