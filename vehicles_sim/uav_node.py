@@ -78,6 +78,7 @@ import numpy as np
 from vehicles_sim.mavlink_server import MavlinkServer, Peer, mavlink2  # noqa: I001
 
 from gcs import frames
+from gcs.trace import Trace
 from gcs.bus import Bus, zenoh_settings
 from gcs.config import Config, Follower
 from gcs.control.fuzzy import FuzzyAttitudeController
@@ -290,6 +291,7 @@ class UavNode:
         )
         self.motor_cmd = (0.0, 0.0, 0.0, 0.0)
         self._cache: dict[tuple, _Cached] = {}
+        self._trace = Trace(name)
         self._counters = {
             "overruns": 0,
             "lag_resets": 0,
@@ -452,6 +454,7 @@ class UavNode:
         }
 
     def _print_stats(self) -> None:
+        self._trace.close()
         print(f"uav {self.name} stats {json.dumps(self.stats(), separators=(',', ':'))}", flush=True)
 
     # ------------------------------------------------------------------ outgoing
@@ -845,6 +848,7 @@ class UavNode:
             self._counters["setpoints_rejected"] += 1
 
     def _on_set_attitude_target(self, peer: Peer, msg, now: float) -> None:
+        self._trace("sp", msg.get_seq(), time.monotonic_ns())
         if not self._for_us(msg.target_system, msg.target_component):
             self._counters["not_for_us"] += 1
             return
@@ -872,6 +876,7 @@ class UavNode:
         self._setpoint_taken(self.ap.attitude_setpoint(now, sp), now)
 
     def _on_set_position_target_local_ned(self, peer: Peer, msg, now: float) -> None:
+        self._trace("sp", msg.get_seq(), time.monotonic_ns())
         if not self._for_us(msg.target_system, msg.target_component):
             self._counters["not_for_us"] += 1
             return

@@ -1,0 +1,166 @@
+"""The benchmark figures that need the distributed stack: ``tandem run`` for real.
+
+- ``mocap_to_setpoint_ms``: from the mocap process publishing a frame to the UAV
+  process receiving the MAVLink setpoint computed from it, and to the UGV process
+  receiving its DriveCmd — joined from the processes' traces (``gcs.trace``) on one
+  host clock.
+- ``stack_cpu_percent``: CPU time of every process of the run (launcher included) per
+  second of real time, from /proc, without and with the viewer.
+"""
+
+from __future__ import annotations
+
+import bisect
+import os
+import pathlib
+import statistics
+import tempfile
+import threading
+import time
+
+import numpy as np
+
+from gcs.config import Config
+from gcs.launcher import run_stack
+from gcs.trace import ENV as TRACE_ENV
+from gcs.trace import load as load_trace
+
+_CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def _cpu_s(pid: int) -> float | None:
+    try:
+        fields = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / _CLK_TCK  # utime + stime
+
+
+class CpuSampler:
+    """Samples the CPU time of a set of processes until stopped; a process that has
+    exited keeps its last sample (at most one period short)."""
+
+    def __init__(self, period_s: float = 0.2) -> None:
+        self.period_s = period_s
+        self.pids: set[int] = {os.getpid()}
+        self._first: dict[int, float] = {}
+        self._last: dict[int, float] = {}
+        self._stop = threading.Event()
+        self._t0 = self._t1 = 0.0
+        self._thread = threading.Thread(target=self._run, name="cpu-sampler", daemon=True)
+
+    def start(self) -> None:
+        self._t0 = time.monotonic()
+        self._thread.start()
+
+    def _sample(self) -> None:
+        for pid in list(self.pids):
+            v = _cpu_s(pid)
+            if v is not None:
+                self._first.setdefault(pid, v)
+                self._last[pid] = v
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period_s):
+            self._sample()
+
+    def stop(self) -> float:
+        """CPU percent of one core, summed over the processes, over the window."""
+        self._sample()
+        self._t1 = time.monotonic()
+        self._stop.set()
+        self._thread.join()
+        used = sum(self._last[p] - self._first[p] for p in self._last)
+        return 100.0 * used / max(1e-9, self._t1 - self._t0)
+
+
+def latencies_ms(trace: dict[str, list[list]], *, ugv: str, uavs: list[str]) -> dict[str, list[float]]:
+    """mocap publish -> vehicle receipt, per receiving vehicle, in ms."""
+    pub = {p[1]: p[2] for p in trace.get("mocap", []) if p[0] == "pub"}
+    drive_arr = {p[1]: p[2] for p in trace.get(ugv, []) if p[0] == "drive"}
+    sp_arr: dict[str, tuple[list[int], list[int]]] = {}
+    for name in uavs:
+        pts = sorted((p[2], p[1]) for p in trace.get(name, []) if p[0] == "sp")
+        sp_arr[name] = ([t for t, _ in pts], [s for _, s in pts])
+    out: dict[str, list[float]] = {ugv: [], **{n: [] for n in uavs}}
+    seen_frames: set[int] = set()
+    for p in trace.get("gcs", []):
+        if p[0] != "cycle":
+            continue
+        frame, drive_seq, t_send, *sp_seqs = p[1:]
+        if frame < 0 or frame in seen_frames or frame not in pub:
+            continue  # a watchdog cycle, or a frame already answered
+        seen_frames.add(frame)
+        t_pub = pub[frame]
+        if drive_seq in drive_arr:
+            out[ugv].append((drive_arr[drive_seq] - t_pub) / 1e6)
+        for name, seq in zip(uavs, sp_seqs):
+            times, seqs = sp_arr[name]
+            # The first setpoint with that (wrapping) MAVLink seq received after it left.
+            i = bisect.bisect_left(times, t_send - 1_000_000)
+            while i < len(times) and times[i] - t_send < 50_000_000:
+                if seqs[i] == seq:
+                    out[name].append((times[i] - t_pub) / 1e6)
+                    break
+                i += 1
+    return out
+
+
+def run_traced(cfg: Config, *, viewer: bool, duration_s: float | None = None) -> tuple[float, dict, pathlib.Path]:
+    """One ``tandem run`` with tracing; returns (stack CPU %, trace, run folder)."""
+    tmp = pathlib.Path(tempfile.mkdtemp(prefix="tandem-bench-"))
+    trace_dir = tmp / "trace"
+    sampler = CpuSampler()
+    old = os.environ.get(TRACE_ENV)
+    os.environ[TRACE_ENV] = str(trace_dir)
+
+    def started(stack) -> None:
+        sampler.pids.update(stack.pids())
+        sampler.start()
+
+    try:
+        rc = run_stack(cfg, out_dir=tmp / "run", duration_s=duration_s, viewer=viewer, on_started=started)
+    finally:
+        if old is None:
+            os.environ.pop(TRACE_ENV, None)
+        else:
+            os.environ[TRACE_ENV] = old
+    cpu = sampler.stop() if sampler._t0 else float("nan")
+    if rc != 0:
+        raise RuntimeError(f"tandem run exited {rc}; see {tmp / 'run' / 'logs'}")
+    return cpu, load_trace(trace_dir), tmp / "run"
+
+
+def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
+    runs = 1 if quick else 2
+    cpu_nv, cpu_v, lat_all = [], [], []
+    per_vehicle: dict[str, list[float]] = {}
+    uavs = [f.name for f in cfg.team.followers]
+    for _ in range(runs):
+        cpu, trace, _ = run_traced(cfg, viewer=False)
+        cpu_nv.append(cpu)
+        lat = latencies_ms(trace, ugv=cfg.ugv.name, uavs=uavs)
+        for k, v in lat.items():
+            per_vehicle.setdefault(k, []).extend(v)
+            lat_all.extend(v)
+    try:
+        import gcs.viewer  # noqa: F401
+
+        cpu, _, _ = run_traced(cfg, viewer=True)
+        cpu_v.append(cpu)
+    except ImportError:
+        pass
+    a = np.asarray(lat_all) if lat_all else np.asarray([np.nan])
+    return {
+        "mocap_to_setpoint_ms": {
+            "p50": float(np.percentile(a, 50)),
+            "p99": float(np.percentile(a, 99)),
+            "samples": len(lat_all),
+            "by_vehicle": {k: {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)), "samples": len(v)}
+                           for k, v in per_vehicle.items() if v},
+        },
+        "stack_cpu_percent": {
+            "no_viewer": statistics.median(cpu_nv),
+            "viewer": statistics.median(cpu_v) if cpu_v else float("nan"),
+        },
+    }
