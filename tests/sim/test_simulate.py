@@ -101,3 +101,53 @@ def test_cli_json_prints_only_the_metrics_object():
     doc = json.loads(proc.stdout)
     assert doc["schema"] == "tandem.metrics.v1" and doc["completed"] is True
     assert set(doc) >= {"source", "sim_time_s", "wall_time_s", "realtime_factor", "ugv", "uav", "failsafes"}
+
+
+# What the default scenario must show (issue: half the paper's figures or better, with
+# noise, latency and wind on); the paper's own bounds are asserted above.
+TARGET = {
+    ("ugv", "lateral_max_m"): 0.05,
+    ("ugv", "longitudinal_max_m"): 0.05,
+    ("uav", "x_max_m"): 0.05,
+    ("uav", "y_max_m"): 0.05,
+    ("uav", "z_max_m"): 0.05,
+    ("uav", "yaw_max_deg"): 5.0,
+    ("uav", "roll_max_deg"): 5.0,
+    ("uav", "pitch_max_deg"): 5.0,
+}
+
+
+def test_default_scenario_meets_the_tighter_targets(default_run):
+    res, _ = default_run
+    for (group, key), bound in TARGET.items():
+        assert res.metrics[group][key] <= bound, f"{group}.{key} = {res.metrics[group][key]:.4f} > {bound}"
+    # Noise, latency and wind really were on: the mocap model dropped and the filter gated.
+    assert res.counters["mocap_dropped"] > 0
+
+
+def test_cli_gains_json():
+    proc = subprocess.run([sys.executable, "-m", "gcs.cli", "gains", "--json"], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(proc.stdout)
+    assert set(doc) == {"schema", "feasible", "theorem", "solver", "solve_s", "min_lmi_margin", "lambda_min_Q", "disk",
+                        "max_pole_distance", "gains", "vertex_poles"}
+    assert doc["schema"] == "tandem.gains.v1" and doc["feasible"] is True and doc["theorem"] == 4
+    assert len(doc["gains"]) == 8 and len(doc["gains"][0]) == 3 and len(doc["gains"][0][0]) == 6
+    q, r = doc["disk"]["q"], doc["disk"]["r"]
+    for poles in doc["vertex_poles"]:
+        assert len(poles) == 6
+        assert all(abs(complex(re, im) + q) < r for re, im in poles)
+    assert doc["max_pole_distance"] < r and doc["min_lmi_margin"] > 0 and doc["lambda_min_Q"] >= 1.0 - 1e-6
+
+
+def test_cli_gains_infeasible_exits_1(tmp_path):
+    from gcs.config import DEFAULT_CONFIG_PATH
+
+    cfg = tmp_path / "c.toml"
+    text = DEFAULT_CONFIG_PATH.read_text().replace("disk_q = 25.0", "disk_q = 1000.0").replace("disk_r = 14.0", "disk_r = 1.0")
+    cfg.write_text(text)
+    proc = subprocess.run([sys.executable, "-m", "gcs.cli", "gains", "--json", "--config", str(cfg)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 1
+    doc = json.loads(proc.stdout)
+    assert doc["feasible"] is False and "Theorem 4" in doc["condition"]
