@@ -176,6 +176,13 @@ def format_report(doc: dict) -> str:
             ok = ("ok" if (v <= bound if op == "<=" else v >= bound) else "MISSED")
         t = f"{tgt[0]} {tgt[1]:g} {unit}  {ok}" if tgt else ""
         lines.append(f"{key:<32}{v:>12.3f}  {t}")
+    if "gcs_loop_us" in doc:
+        for k in ("no_viewer", "viewer"):
+            d = doc["gcs_loop_us"][k]
+            lines.append(f"{'gcs_loop_us (stack, ' + k + ')':<32}{d['p50']:>12.1f}  p50, p99 {d['p99']:.1f} us")
+        by = doc["mocap_to_setpoint_ms"].get("by_vehicle", {})
+        for k, d in by.items():
+            lines.append(f"{'mocap_to_setpoint_ms ' + k:<32}{d['p50']:>12.3f}  p50, p99 {d['p99']:.3f} ms ({d['samples']} samples)")
     lines.append("scale (followers: GCS cycle p99 us, simulate real-time factor):")
     for row in doc["scale"]:
         lines.append(f"  {row['followers']:>2}: {row['gcs_cycle_us_p99']:9.1f} us  {row['simulate_realtime_factor']:7.1f} x")

@@ -134,11 +134,13 @@ def run_traced(cfg: Config, *, viewer: bool, duration_s: float | None = None) ->
 def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
     runs = 1 if quick else 2
     cpu_nv, cpu_v, lat_all = [], [], []
+    loop_nv, loop_v = [], []
     per_vehicle: dict[str, list[float]] = {}
     uavs = [f.name for f in cfg.team.followers]
     for _ in range(runs):
-        cpu, trace, _ = run_traced(cfg, viewer=False)
+        cpu, trace, run = run_traced(cfg, viewer=False)
         cpu_nv.append(cpu)
+        loop_nv.append(_gcs_loop(run))
         lat = latencies_ms(trace, ugv=cfg.ugv.name, uavs=uavs)
         for k, v in lat.items():
             per_vehicle.setdefault(k, []).extend(v)
@@ -146,8 +148,9 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
     try:
         import gcs.viewer  # noqa: F401
 
-        cpu, _, _ = run_traced(cfg, viewer=True)
+        cpu, _, run = run_traced(cfg, viewer=True)
         cpu_v.append(cpu)
+        loop_v.append(_gcs_loop(run))
     except ImportError:
         pass
     a = np.asarray(lat_all) if lat_all else np.asarray([np.nan])
@@ -163,4 +166,21 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
             "no_viewer": statistics.median(cpu_nv),
             "viewer": statistics.median(cpu_v) if cpu_v else float("nan"),
         },
+        # The real GCS process's cycle (compute plus its sends), as its loop measured it.
+        "gcs_loop_us": {
+            "no_viewer": _median_of(loop_nv),
+            "viewer": _median_of(loop_v),
+        },
     }
+
+
+def _gcs_loop(run: pathlib.Path) -> dict:
+    import json
+
+    return json.loads((run / "metrics.json").read_text())["gcs_loop"]["cycle_us"]
+
+
+def _median_of(loops: list[dict]) -> dict:
+    if not loops:
+        return {"p50": float("nan"), "p99": float("nan")}
+    return {k: statistics.median(d[k] for d in loops) for k in ("p50", "p99")}
