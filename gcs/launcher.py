@@ -49,6 +49,10 @@ def resolve_ports(cfg: Config) -> Config:
     d["zenoh"]["node_listen"] = ["tcp/127.0.0.1:0"]
     for f in d["team"]["followers"]:
         f["mavlink"] = f"udp:127.0.0.1:{free_port('udp')}"
+    if d["viewer"]["host"] in ("127.0.0.1", "localhost", "::1") and d["viewer"]["port"] == 8080:
+        # The default port may be taken (another run, a notebook): pick a free one; a
+        # port the user chose is kept.
+        d["viewer"]["port"] = free_port("tcp")
     return config_from_dict(d, source="<run config>")
 
 
