@@ -129,6 +129,7 @@ class Gcs:
         self._raw: dict[str, MocapPose] = {}
         self._rate: dict[str, deque[int]] = {b: deque(maxlen=256) for b in bodies}
         self._summary: dict = {}
+        self._t_start_s = time.monotonic()
         self._loop_stats: dict = {"cycle_us": {"p99": 0.0}, "jitter_us": {"p99": 0.0}}
         self._summary_t = -math.inf
 
@@ -430,7 +431,7 @@ class Gcs:
             self._loop_stats = loop.stats()
         ls = self._loop_stats
         return ViewerFrame(
-            t_s=t,
+            t_s=t - self._t_start_s,  # seconds into the run: a reader's clock, not the host's
             phase=str(out.phase),
             ugv=ugv,
             uavs=uavs,
