@@ -119,7 +119,7 @@ def run_traced(cfg: Config, *, viewer: bool, duration_s: float | None = None) ->
         sampler.start()
 
     try:
-        rc = run_stack(cfg, out_dir=tmp / "run", duration_s=duration_s, viewer=viewer, on_started=started)
+        rc = run_stack(cfg, out_dir=tmp / "run", duration_s=duration_s, viewer=viewer, on_started=started, announce=False)
     finally:
         if old is None:
             os.environ.pop(TRACE_ENV, None)

@@ -184,6 +184,7 @@ def run_stack(
     viewer: bool = True,
     stop: threading.Event | None = None,
     on_started=None,
+    announce: bool = True,
 ) -> int:
     """``tandem run``: vehicles, then the GCS; returns the GCS's exit status (0 iff the
     scenario completed), 1 when a vehicle process died."""
@@ -201,7 +202,7 @@ def run_stack(
             gcs_argv += ["--duration", str(duration_s)]
         gcs = stack.start("gcs", gcs_argv, ready_text="gcs up")
         for line in gcs.lines:
-            if line.startswith("viewer:"):
+            if announce and line.startswith("viewer:"):
                 print(line, flush=True)
         if on_started is not None:
             on_started(stack)
