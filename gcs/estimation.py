@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from gcs.frames import euler_from_quat, wrap_pi
 
@@ -30,8 +31,7 @@ class EstimatorParams:
     stale_after_s: float
 
 
-@dataclass(frozen=True, slots=True)
-class BodyEstimate:
+class BodyEstimate(NamedTuple):
     t_s: float
     """The time this estimate is predicted to."""
     position_m: tuple[float, float, float]

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 
 class Phase(enum.StrEnum):
@@ -46,8 +47,7 @@ class MissionTiming:
     takeoff_timeout_s: float = 20.0
 
 
-@dataclass(frozen=True, slots=True)
-class MissionInputs:
+class MissionInputs(NamedTuple):
     bodies_tracked: bool
     uavs_connected: bool
     ugv_alive: bool

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from gcs.config import Config
 from gcs.control.formation import FormationParams, FormationReference, formation_reference
@@ -32,8 +33,7 @@ _UGV_STOPPED_MPS = 0.02
 _END_TOL_M = 0.02
 
 
-@dataclass(frozen=True, slots=True)
-class UavStatus:
+class UavStatus(NamedTuple):
     """What the GCS knows of one autopilot (heartbeat, EXTENDED_SYS_STATE)."""
 
     connected: bool
@@ -42,21 +42,18 @@ class UavStatus:
     landed: bool
 
 
-@dataclass(frozen=True, slots=True)
-class UgvStatus:
+class UgvStatus(NamedTuple):
     alive: bool
     speed_mps: float
     """Measured (wheel encoder) speed; NaN when unknown, then mocap's is used."""
 
 
-@dataclass(frozen=True, slots=True)
-class DriveCommand:
+class DriveCommand(NamedTuple):
     speed_mps: float
     steer_rad: float
 
 
-@dataclass(frozen=True, slots=True)
-class Request:
+class Request(NamedTuple):
     vehicle: str
     action: str
     """'offboard', 'arm', 'disarm', or 'land' (hand the UAV to its autopilot's own

@@ -767,7 +767,7 @@ class Autopilot:
         out = self._pid.update(dt, position_m=self.position_m, velocity_mps=self.velocity_mps,
                                yaw_rad=self.rpy_rad[2], reference=ref, integrate=dt > 0.0)
         thrust = _clip(out.thrust, p["MPC_THR_MIN"], max(p["MPC_THR_MIN"], p["MPC_THR_MAX"]))
-        return dataclasses.replace(out, thrust=thrust)
+        return out._replace(thrust=thrust)
 
     def _shape(self, dt: float, target: list[float], vel_ff: list[float], vxy: float, vup: float, vdn: float) -> None:
         """Move the reference towards the target as PX4's position P loop moves its

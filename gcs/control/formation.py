@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, NamedTuple
 
 # Below this planar distance the eq. 5 direction is numerically meaningless.
 _DEGENERATE_M = 1e-3
@@ -35,8 +35,7 @@ class FormationParams:
     """Commanded height above the ground plane (z of the reference)."""
 
 
-@dataclass(frozen=True, slots=True)
-class FormationReference:
+class FormationReference(NamedTuple):
     x_m: float
     y_m: float
     z_m: float

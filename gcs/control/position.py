@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 GRAVITY_MPS2 = 9.81
 
@@ -34,8 +35,7 @@ class PositionPIDParams:
     """Normalised collective thrust that hovers (PX4's MPC_THR_HOVER)."""
 
 
-@dataclass(frozen=True, slots=True)
-class PositionReference:
+class PositionReference(NamedTuple):
     position_m: tuple[float, float, float]
     velocity_mps: tuple[float, float, float] = (0.0, 0.0, 0.0)
     accel_mps2: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -43,8 +43,7 @@ class PositionReference:
     yaw_rate_radps: float = 0.0
 
 
-@dataclass(frozen=True, slots=True)
-class AttitudeTarget:
+class AttitudeTarget(NamedTuple):
     """What the outer loop asks of the attitude loop (SET_ATTITUDE_TARGET's content)."""
 
     roll_rad: float
