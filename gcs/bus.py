@@ -198,12 +198,21 @@ class Bus:
         self._session.close()
         self._session = None
 
-    def publisher(self, key: str, schema: type[M], *, command: bool = False) -> Publisher[M]:
-        """``command=True``: real-time priority, express, dropped under congestion."""
+    def publisher(self, key: str, schema: type[M], *, command: bool = False, express: bool = False) -> Publisher[M]:
+        """``command=True``: real-time priority, express, dropped under congestion.
+        ``express=True``: sent at once rather than batched (measurements a control
+        loop waits for, such as mocap poses), high data priority."""
         if command:
             pub = self.session.declare_publisher(
                 key,
                 priority=zenoh.Priority.REAL_TIME,
+                express=True,
+                congestion_control=zenoh.CongestionControl.DROP,
+            )
+        elif express:
+            pub = self.session.declare_publisher(
+                key,
+                priority=zenoh.Priority.DATA_HIGH,
                 express=True,
                 congestion_control=zenoh.CongestionControl.DROP,
             )

@@ -219,8 +219,6 @@ class Gcs:
                         if ok and body in links and p.t_ns - self._last_vision_ns[body] >= self._vision_period_ns:
                             self._last_vision_ns[body] = p.t_ns
                             vision.append(p)
-                    for tr in truth.drain():
-                        self._truth[tr.vehicle] = tr
                     st = ugv_state.latest()
                     if st is not None:
                         last_state = st
@@ -238,6 +236,8 @@ class Gcs:
                         links[p.body].send_vision_pose(p.t_ns, p.position_m, p.quaternion_wxyz)
                     loop.end()
                     # --- recording (after the cycle's outputs are on the wire)
+                    for tr in truth.drain():  # simulation truth: for the metrics only
+                        self._truth[tr.vehicle] = tr
                     if sim_t0 is None and out.phase != Phase.PREFLIGHT:
                         sim_t0 = t
                     for ev in out.events:

@@ -35,7 +35,7 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
     with Bus(zenoh_settings(cfg, role="mocap"), deployment=cfg.deployment.name, node="mocap") as bus:
         keys = bus.keys
         sub = bus.subscribe(keys.truth_all(), Truth, depth=64)
-        pubs = {b: bus.publisher(keys.mocap_pose(b), MocapPose) for b in bodies}
+        pubs = {b: bus.publisher(keys.mocap_pose(b), MocapPose, express=True) for b in bodies}
         latest: dict[str, Truth] = {}
         pending: list[tuple[int, int, list[MocapSample]]] = []
         frame = 0
