@@ -27,6 +27,7 @@ from gcs.metrics import MetricsAccumulator, metrics_document
 from gcs.mission import Phase
 from gcs.station import Station, UavStatus, UgvStatus
 from vehicles_sim.flight_controller import FlightController
+from vehicles_sim.models.noise import NormalStream
 from vehicles_sim.models.bicycle import BODY_HEIGHT_M as UGV_BODY_HEIGHT_M
 from vehicles_sim.models.bicycle import Bicycle
 from vehicles_sim.models.mocap import MocapModel, MocapSample
@@ -60,31 +61,13 @@ def formation_params(cfg: Config) -> dict[str, FormationParams]:
     }
 
 
-class _Normals:
-    """Standard normals drawn in blocks: one generator call per thousand samples."""
-
-    def __init__(self, rng: np.random.Generator, block: int = 4096) -> None:
-        self._rng = rng
-        self._block = block
-        self._buf: list[float] = []
-        self._i = 0
-
-    def take(self) -> float:
-        if self._i >= len(self._buf):
-            self._buf = self._rng.standard_normal(self._block).tolist()
-            self._i = 0
-        v = self._buf[self._i]
-        self._i += 1
-        return v
-
-
 @dataclass
 class _Uav:
     name: str
     quad: Quadrotor
     fc: FlightController
     wind: WindModel
-    imu: _Normals
+    imu: NormalStream
     motor_cmd: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
 
@@ -144,7 +127,7 @@ def simulate(
                 quad=Quadrotor(plant, position_m=(f.start_m[0], f.start_m[1], 0.0), yaw_rad=path.heading_at(0.0)),
                 fc=FlightController(airframe=believed, attitude=FuzzyAttitudeController(design)),
                 wind=WindModel(wind, rng=rng_rest[2 * i]),
-                imu=_Normals(rng_rest[2 * i + 1]),
+                imu=NormalStream(rng_rest[2 * i + 1]),
             )
         )
     mocap = MocapModel(mocap_params(cfg), rng=rng_mocap)

@@ -90,6 +90,7 @@ from gcs.schemas import Truth
 from gcs.simulate import design_for
 from vehicles_sim import autopilot as ap_mod
 from vehicles_sim.autopilot import AttitudeSetpoint, Autopilot, PositionSetpoint, Result
+from vehicles_sim.models.noise import NormalStream
 from vehicles_sim.models.quadrotor import Quadrotor
 from vehicles_sim.models.wind import WindModel
 from vehicles_sim.params import quadrotor_params, wind_params
@@ -196,23 +197,6 @@ def mavlink_bind_address(url: str) -> tuple[str, int]:
     return host, int(port)
 
 
-class _Normals:
-    """Standard normals drawn in blocks (one generator call per few thousand samples)."""
-
-    def __init__(self, rng: np.random.Generator, block: int = 4096) -> None:
-        self._rng, self._block = rng, block
-        self._buf: list[float] = []
-        self._i = 0
-
-    def take(self) -> float:
-        if self._i >= len(self._buf):
-            self._buf = self._rng.standard_normal(self._block).tolist()
-            self._i = 0
-        v = self._buf[self._i]
-        self._i += 1
-        return v
-
-
 @dataclass
 class _Cached:
     params: tuple
@@ -268,7 +252,7 @@ class UavNode:
         ss = np.random.SeedSequence([cfg.sim.seed, f.sysid])
         rng_wind, rng_imu = (np.random.default_rng(s) for s in ss.spawn(2))
         self.wind = WindModel(wind_params(cfg), rng=rng_wind)
-        self.noise = _Normals(rng_imu)
+        self.noise = NormalStream(rng_imu)
         try:
             self.params = Params(
                 defaults={"MAV_SYS_ID": f.sysid, "MPC_THR_HOVER": round(believed.hover_thrust_fraction, 4)},
