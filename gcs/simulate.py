@@ -27,7 +27,7 @@ from gcs.metrics import MetricsAccumulator, metrics_document
 from gcs.mission import Phase
 from gcs.station import Station, UavStatus, UgvStatus
 from vehicles_sim.flight_controller import FlightController
-from vehicles_sim.models.noise import NormalStream
+from vehicles_sim.models.noise import BlockStream, normal_stream
 from vehicles_sim.models.bicycle import BODY_HEIGHT_M as UGV_BODY_HEIGHT_M
 from vehicles_sim.models.bicycle import Bicycle
 from vehicles_sim.models.mocap import MocapModel, MocapSample
@@ -67,7 +67,7 @@ class _Uav:
     quad: Quadrotor
     fc: FlightController
     wind: WindModel
-    imu: NormalStream
+    imu: BlockStream
     motor_cmd: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
 
@@ -127,7 +127,7 @@ def simulate(
                 quad=Quadrotor(plant, position_m=(f.start_m[0], f.start_m[1], 0.0), yaw_rad=path.heading_at(0.0)),
                 fc=FlightController(airframe=believed, attitude=FuzzyAttitudeController(design)),
                 wind=WindModel(wind, rng=rng_rest[2 * i]),
-                imu=NormalStream(rng_rest[2 * i + 1]),
+                imu=normal_stream(rng_rest[2 * i + 1]),
             )
         )
     mocap = MocapModel(mocap_params(cfg), rng=rng_mocap)

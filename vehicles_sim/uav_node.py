@@ -90,7 +90,7 @@ from gcs.schemas import Truth
 from gcs.simulate import design_for
 from vehicles_sim import autopilot as ap_mod
 from vehicles_sim.autopilot import AttitudeSetpoint, Autopilot, PositionSetpoint, Result
-from vehicles_sim.models.noise import NormalStream
+from vehicles_sim.models.noise import BlockStream, normal_stream
 from vehicles_sim.models.quadrotor import Quadrotor
 from vehicles_sim.models.wind import WindModel
 from vehicles_sim.params import quadrotor_params, wind_params
@@ -252,7 +252,7 @@ class UavNode:
         ss = np.random.SeedSequence([cfg.sim.seed, f.sysid])
         rng_wind, rng_imu = (np.random.default_rng(s) for s in ss.spawn(2))
         self.wind = WindModel(wind_params(cfg), rng=rng_wind)
-        self.noise = NormalStream(rng_imu)
+        self.noise = normal_stream(rng_imu)
         try:
             self.params = Params(
                 defaults={"MAV_SYS_ID": f.sysid, "MPC_THR_HOVER": round(believed.hover_thrust_fraction, 4)},

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from gcs.frames import quat_multiply, quat_normalize
+from vehicles_sim.models.noise import normal_stream, uniform_stream
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -44,7 +45,8 @@ class MocapModel:
 
     def __init__(self, params: MocapParams, *, rng: np.random.Generator) -> None:
         self.params = params
-        self._rng = rng
+        self._uniform = uniform_stream(rng)
+        self._normal = normal_stream(rng)
         self._seq = 0
         self.dropped = 0
         self.outliers = 0
@@ -61,7 +63,7 @@ class MocapModel:
         """One frame exposed at ``t_s`` of every body (name -> (position, wxyz)); all
         reach the workstation together, as a NatNet frame packet does. Dropped
         (occluded) bodies are missing from the list."""
-        arrival = t_s + self.params.latency_s + self.params.jitter_s * float(self._rng.random())
+        arrival = t_s + self.params.latency_s + self.params.jitter_s * self._uniform.take()
         out = []
         for body, (pos, q) in bodies.items():
             s = self._sample(body, t_s, pos, q, arrival)
@@ -77,17 +79,17 @@ class MocapModel:
         quaternion_wxyz: tuple[float, float, float, float],
     ) -> MocapSample | None:
         """One frame of one body exposed at ``t_s``; None when the frame is dropped."""
-        arrival = t_s + self.params.latency_s + self.params.jitter_s * float(self._rng.random())
+        arrival = t_s + self.params.latency_s + self.params.jitter_s * self._uniform.take()
         return self._sample(body, t_s, position_m, quaternion_wxyz, arrival)
 
     def _sample(self, body, t_s, position_m, quaternion_wxyz, arrival: float) -> MocapSample | None:
         p = self.params
         self._seq += 1
         # The same number of draws per sample whatever happens, so that a change of one
-        # probability does not reshuffle every later sample. Plain floats: numpy
-        # scalars would leak into messages and slow the arithmetic.
-        u_drop, u_out = self._rng.random(2).tolist()
-        n = self._rng.standard_normal(6).tolist()
+        # probability does not reshuffle every later sample.
+        u, nrm = self._uniform.take, self._normal.take
+        u_drop, u_out = u(), u()
+        n = [nrm(), nrm(), nrm(), nrm(), nrm(), nrm()]
         if u_drop < p.dropout_probability:
             self.dropped += 1
             return None
