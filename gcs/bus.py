@@ -170,7 +170,12 @@ class Bus:
 
     def __enter__(self) -> Bus:
         self._session = zenoh.open(self.settings.to_zenoh())
-        self._token = self._session.liveliness().declare_token(self.keys.alive(self.node))
+        try:
+            self._token = self._session.liveliness().declare_token(self.keys.alive(self.node))
+        except BaseException:
+            self._session.close()  # a half-open bus must not leave its session behind
+            self._session = None
+            raise
         return self
 
     def __exit__(self, *exc: object) -> None:

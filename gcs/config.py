@@ -51,8 +51,8 @@ class Deployment(_S):
 
 class Rates(_S):
     gcs_hz: Annotated[float, msgspec.Meta(ge=10, le=1000)]
-    """Timer rate of the GCS cycle (with gcs_trigger = "mocap": its floor, when
-    frames stop)."""
+    """Timer rate of the GCS cycle. With gcs_trigger = "mocap" the cycle follows the
+    frames, and when they stop a watchdog runs it every 1.5 / gcs_hz s."""
     gcs_trigger: Literal["mocap", "timer"]
     """mocap: a cycle runs as soon as a complete mocap frame has arrived (lowest
     latency, the loop runs at the mocap rate); timer: at gcs_hz on the clock."""

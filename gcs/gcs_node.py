@@ -71,7 +71,8 @@ class FrameGate:
 
     def offer(self, pose: MocapPose, arrival_ns: int) -> None:
         self._buf.append(pose)
-        if self._seq is None or pose.seq > self._seq:
+        # A newer frame starts a new gate; a big step back is the mocap system restarting.
+        if self._seq is None or pose.seq > self._seq or pose.seq < self._seq - 1000:
             self._seq, self._seen, self._first_ns = pose.seq, set(), arrival_ns
         if pose.seq == self._seq:
             self._seen.add(pose.body)
@@ -120,6 +121,7 @@ class Gcs:
         self.acc = MetricsAccumulator(self.station.path, _formation_params(cfg), source="truth")
         self._truth: dict[str, Truth] = {}
         self._vision_period_ns = int(1e9 / cfg.mavlink.vision_hz)
+        self._state_max_age_ns = int(3e9 / cfg.sim.ugv.state_hz) if cfg.sim.ugv.state_hz > 0 else 200_000_000
         self._last_vision_ns: dict[str, int] = {f.name: 0 for f in cfg.team.followers}
         self._drive_seq = 0
         self._status_seq = 0
@@ -130,6 +132,7 @@ class Gcs:
         self._rate: dict[str, deque[int]] = {b: deque(maxlen=256) for b in bodies}
         self._summary: dict = {}
         self._t_start_s = time.monotonic()
+        self._stats_t = -math.inf
         self._loop_stats: dict = {"cycle_us": {"p99": 0.0}, "jitter_us": {"p99": 0.0}}
         self._summary_t = -math.inf
 
@@ -182,8 +185,9 @@ class Gcs:
                 ready(f"gcs up: {len(links)} UAV link(s), run folder {self.out_dir}")
                 rec.event(time.monotonic(), "start", {"followers": list(links), "ugv": ugv})
                 last_state: UgvState | None = None
-                status_every = max(1, round(cfg.rates.gcs_hz / _STATUS_HZ))
-                viewer_every = max(1, int(cfg.rates.gcs_hz // 33))
+                # Decimated by time: mocap-triggered cycles run at the mocap rate, not gcs_hz.
+                status_period_ns, last_status_ns = int(1e9 / _STATUS_HZ), 0
+                viewer_period_ns, last_frame_ns = int(1e9 / 33.0), 0
                 while not stop.is_set():
                     if cfg.rates.gcs_trigger == "mocap":
                         # Cycle the moment a whole frame is in (latency), or on the
@@ -217,13 +221,19 @@ class Gcs:
                             body, p.t_ns / 1e9, p.position_m, p.quaternion_wxyz, tracking_valid=p.tracking_valid
                         )
                         if ok and body in links and p.t_ns - self._last_vision_ns[body] >= self._vision_period_ns:
-                            self._last_vision_ns[body] = p.t_ns
+                            # Advance by the period (resync after a gap) so the rate sent is
+                            # vision_hz, not the mocap rate divided by a whole number.
+                            last = self._last_vision_ns[body] + self._vision_period_ns
+                            self._last_vision_ns[body] = last if p.t_ns - last < self._vision_period_ns else p.t_ns
                             vision.append(p)
                     st = ugv_state.latest()
                     if st is not None:
                         last_state = st
                     ugv_alive = ugv in alive.poll()
-                    speed = last_state.speed_mps if last_state is not None and ugv_alive else math.nan
+                    # A state report that stopped coming must not freeze the speed loop's
+                    # measurement: past a few periods, fall back to mocap's speed.
+                    fresh = last_state is not None and now_ns - last_state.t_ns <= self._state_max_age_ns
+                    speed = last_state.speed_mps if fresh and ugv_alive else math.nan
                     uav_status = {n: l.uav_status() for n, l in links.items()}
                     # --- the cycle
                     out = self.station.step(t, uavs=uav_status, ugv=UgvStatus(alive=ugv_alive, speed_mps=speed))
@@ -248,7 +258,8 @@ class Gcs:
                     if self.viewer is not None:
                         # Frames at ~33 Hz, not every cycle: the page draws at 30 Hz and
                         # composing a frame is the priciest thing the viewer asks of us.
-                        if loop.cycles % viewer_every == 0:
+                        if now_ns - last_frame_ns >= viewer_period_ns:
+                            last_frame_ns = now_ns
                             self.viewer.update(self._viewer_frame(t, out, links, ugv_alive, loop))
                         for action in self.viewer.take_requests():
                             rec.event(t, "operator", {"button": action})
@@ -258,8 +269,13 @@ class Gcs:
                                 self.station.mission.request_land(t)
                             elif action == "stop":
                                 self.station.mission.request_stop(t)
-                    if loop.cycles % status_every == 0:
-                        self._publish_status(status_pub, now_ns, out, uav_status, ugv_alive, loop)
+                    if t - self._stats_t >= 1.0:
+                        # Percentiles are O(history): once a second, off the next wake-up's path.
+                        self._stats_t = t
+                        self._loop_stats = loop.stats()
+                    if now_ns - last_status_ns >= status_period_ns:
+                        last_status_ns = now_ns
+                        self._publish_status(status_pub, now_ns, out, uav_status, ugv_alive)
                     if out.phase in (Phase.DONE, Phase.ABORTED):
                         if t_end_phase is None:
                             t_end_phase = t
@@ -366,7 +382,7 @@ class Gcs:
             row[name] = [round(v, 4) for v in tr.position_m]
         return row
 
-    def _publish_status(self, pub, now_ns: int, out: StationOutput, uav_status, ugv_alive: bool, loop) -> None:
+    def _publish_status(self, pub, now_ns: int, out: StationOutput, uav_status, ugv_alive: bool) -> None:
         self._status_seq += 1
         links = {n: ("ok" if s.connected else "lost") for n, s in uav_status.items()}
         links[self.cfg.ugv.name] = "ok" if ugv_alive else "lost"
@@ -377,7 +393,7 @@ class Gcs:
                 phase=str(out.phase),
                 links=links,
                 errors=[f["kind"] for f in self.station.mission.failsafes],
-                cycle_p99_us=loop.stats()["cycle_us"]["p99"],
+                cycle_p99_us=self._loop_stats["cycle_us"]["p99"],  # refreshed once a second
             )
         )
 
@@ -424,11 +440,10 @@ class Gcs:
             mav_health[n] = {"heartbeat_age_s": s.heartbeat_age_s, "link_quality": s.link_quality,
                              "mode": s.mode, "armed": s.armed}
         if t - self._summary_t >= 1.0:
-            # Percentiles and the metrics summary are O(history): once a second is plenty.
+            # The metrics summary is O(history): once a second is plenty.
             self._summary_t = t
             summ = self.acc.summary()
             self._summary = {"ugv": summ["ugv"], "uav": summ["uav"]}
-            self._loop_stats = loop.stats()
         ls = self._loop_stats
         return ViewerFrame(
             t_s=t - self._t_start_s,  # seconds into the run: a reader's clock, not the host's

@@ -75,7 +75,17 @@ class Child:
         self.ready = threading.Event()
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self._log = open(log_path, "w", encoding="utf-8", buffering=1)
-        self.proc = subprocess.Popen(
+        try:
+            self.proc = self._spawn(env)
+        except BaseException:
+            self._log.close()
+            raise
+        self.lines: list[str] = []
+        self._reader = threading.Thread(target=self._read, name=f"log-{name}", daemon=True)
+        self._reader.start()
+
+    def _spawn(self, env: dict[str, str]) -> subprocess.Popen:
+        return subprocess.Popen(
             self.argv,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -87,9 +97,6 @@ class Child:
             # then stops the children in order (vehicles after the GCS has landed them).
             start_new_session=True,
         )
-        self.lines: list[str] = []
-        self._reader = threading.Thread(target=self._read, name=f"log-{name}", daemon=True)
-        self._reader.start()
 
     def _read(self) -> None:
         assert self.proc.stdout is not None

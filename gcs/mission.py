@@ -92,8 +92,11 @@ class Mission:
         self._events.append(Event(t_s, "request", {"what": "land", "reason": reason}))
 
     def request_stop(self, t_s: float, reason: str = "operator") -> None:
-        self._stop_requested = True
-        self._events.append(Event(t_s, "request", {"what": "stop", "reason": reason}))
+        """Halt the UGV and hold the UAVs: meaningful once they fly in formation; a
+        press before then is refused (and logged), not kept for later."""
+        accepted = self.phase in (Phase.HOVER, Phase.JOIN, Phase.COOPERATIVE)
+        self._stop_requested = accepted
+        self._events.append(Event(t_s, "request", {"what": "stop", "reason": reason, "accepted": accepted}))
 
     def failsafe(self, t_s: float, kind: str, detail: str) -> None:
         """Abort the mission: the UGV stops, airborne UAVs land in place."""
@@ -128,6 +131,10 @@ class Mission:
         tm = self.timing
         in_phase = t_s - self.phase_start_s
         ph = self.phase
+        # The timeout runs from the start of the mission proper: waiting in preflight
+        # (vehicles coming up, the operator's Start) is not flying.
+        if ph == Phase.PREFLIGHT:
+            self._t0 = t_s
         if ph not in (Phase.DONE, Phase.ABORTED) and t_s - self._t0 > tm.timeout_s:
             self.failsafe(t_s, "mission_timeout", f"mission exceeded {tm.timeout_s:.0f} s")
             return self.phase

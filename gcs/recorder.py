@@ -47,7 +47,11 @@ class RunRecorder:
         self.dir = pathlib.Path(out_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
         self._events: TextIO = open(self.dir / "events.jsonl", "a", encoding="utf-8", buffering=1)
-        self._telemetry: TextIO = open(self.dir / "telemetry.jsonl", "a", encoding="utf-8")
+        try:
+            self._telemetry: TextIO = open(self.dir / "telemetry.jsonl", "a", encoding="utf-8")
+        except BaseException:
+            self._events.close()
+            raise
         self._telemetry_every = max(1, telemetry_every)
         self._n = 0
 

@@ -191,6 +191,8 @@ def simulate(
                         fc.arm(t)
                     elif req.action == "disarm":
                         fc.disarm(t)
+                    elif req.action == "land":
+                        fc.set_mode(t, "AUTO_LAND")
                 for name, sp in out.setpoints.items():
                     if sp is not None:
                         by_name[name].fc.set_attitude_target(t, sp)

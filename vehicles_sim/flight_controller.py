@@ -17,6 +17,10 @@ from vehicles_sim.models.quadrotor import QuadrotorParams, mix
 
 # PX4 leaves OFFBOARD (and refuses to enter it) without a setpoint this recent.
 OFFBOARD_SETPOINT_TIMEOUT_S = 0.5
+# PX4's COM_OF_LOSS_T default: setpoints older than this are a lost stream.
+LOSS_TIMEOUT_S = 1.0
+# Thrust, as a share of hover thrust, of the level descent when the stream is lost.
+_DESCEND_THRUST_FRACTION = 0.9
 
 
 class FlightController:
@@ -32,6 +36,7 @@ class FlightController:
         self._target_t_s = -math.inf
         self.nonfinite_setpoints = 0
         self.max_thrust_N = 4.0 * airframe.thrust_coeff_N_per_radps2 * airframe.motor_speed_max_radps**2
+        self._hover = airframe.mass_kg * airframe.gravity_mps2 / self.max_thrust_N
         self._stopped = (0.0, 0.0, 0.0, 0.0)
 
     @property
@@ -74,9 +79,15 @@ class FlightController:
         if not self.armed:
             return self._stopped
         tgt = self._target
-        if tgt is None or not self.offboard:
+        lost = self.offboard and tgt is not None and t_s - self._target_t_s > LOSS_TIMEOUT_S
+        if tgt is None or not (self.offboard or self.mode == "AUTO_LAND"):
             # Armed with nothing to track: idle on the ground (thrust floor of the mixer).
             return mix(self.airframe, 0.0, (0.0, 0.0, 0.0))
+        if self.mode == "AUTO_LAND" or lost:
+            # The stream stopped (or the GCS handed the vehicle over): without a position
+            # estimate in this in-process model, level out and sink gently, as PX4's
+            # descend failsafe does. The distributed autopilot has the full PX4 logic.
+            tgt = AttitudeTarget(roll_rad=0.0, pitch_rad=0.0, yaw_rad=rpy_rad[2], thrust=_DESCEND_THRUST_FRACTION * self._hover)
         return self.control(rpy_rad=rpy_rad, rates_radps=rates_radps, target=tgt)
 
     def control(

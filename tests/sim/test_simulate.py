@@ -151,3 +151,28 @@ def test_cli_gains_infeasible_exits_1(tmp_path):
     assert proc.returncode == 1
     doc = json.loads(proc.stdout)
     assert doc["feasible"] is False and "Theorem 4" in doc["condition"]
+
+
+def test_mocap_loss_of_the_uav_in_flight_hands_it_to_its_autopilot_which_lands():
+    """Occlude the UAV for good mid-mission: the GCS fails safe, stops streaming and asks
+    the autopilot to land; the simulated autopilot descends level and lands."""
+    import vehicles_sim.models.mocap as mocap_mod
+
+    cfg = load_config()
+    original = mocap_mod.MocapModel.frame
+
+    def occluding(self, t_s, bodies):
+        # A fault we cannot cause otherwise in one process: the UAV's markers vanish 15 s in.
+        if t_s > 15.0:
+            bodies = {k: v for k, v in bodies.items() if k != "uav1"}
+        return original(self, t_s, bodies)
+
+    mocap_mod.MocapModel.frame = occluding
+    try:
+        res = simulate(cfg)
+    finally:
+        mocap_mod.MocapModel.frame = original
+    assert not res.completed
+    assert [f["kind"] for f in res.metrics["failsafes"]] == ["mocap_lost"]
+    phases = [e["to"] for e in res.events if e["kind"] == "phase"]
+    assert phases[-2:] == ["landing", "aborted"]

@@ -55,9 +55,14 @@ def test_failsafe_in_flight_lands_and_ends_aborted():
 
 
 def test_timeout_and_requests():
-    m = Mission(MissionTiming(hover_s=1, join_s=1, settle_s=0, stop_hold_s=0, timeout_s=5, trajectory_s=1))
+    m = Mission(MissionTiming(hover_s=1, join_s=1, settle_s=0, stop_hold_s=0, timeout_s=5, trajectory_s=1,
+                              arming_timeout_s=100))
     m.update(0.0, inputs(bodies_tracked=False))
-    assert m.update(6.0, inputs(bodies_tracked=False)) == Phase.ABORTED
+    # Waiting in preflight (vehicles coming up, the operator's Start) is not the mission.
+    assert m.update(60.0, inputs(bodies_tracked=False)) == Phase.PREFLIGHT
+    assert m.update(61.0, inputs()) == Phase.ARMING
+    assert m.update(65.0, inputs()) == Phase.ARMING
+    assert m.update(66.5, inputs()) == Phase.ABORTED
     assert m.failsafes[0]["kind"] == "mission_timeout"
     m = Mission(T)
     m.update(0.0, inputs())
@@ -72,3 +77,18 @@ def test_arming_timeout():
     m.update(0.0, inputs())
     assert m.update(11.0, inputs()) == Phase.ABORTED
     assert m.failsafes[0]["kind"] == "arming_timeout"
+
+
+def test_stop_before_the_formation_is_refused_not_latched():
+    m = Mission(T)
+    m.update(0.0, inputs())
+    m.update(0.1, inputs(uavs_armed=True, uavs_offboard=True))
+    assert m.phase == Phase.TAKEOFF
+    m.request_stop(0.2)
+    flying = dict(uavs_armed=True, uavs_offboard=True, uavs_landed=False)
+    assert m.update(1.0, inputs(**flying, takeoff_ramp_done=True, uavs_at_height=True)) == Phase.HOVER
+    assert m.update(1.1, inputs(**flying)) == Phase.HOVER  # the early press did not fire now
+    req = [e for e in m.drain_events() if e.kind == "request"]
+    assert req[0].data["accepted"] is False
+    m.request_stop(1.2)
+    assert m.update(1.3, inputs(**flying)) == Phase.STOP
