@@ -10,7 +10,6 @@ same metrics every time.
 
 from __future__ import annotations
 
-import functools
 import heapq
 import math
 import pathlib
@@ -19,9 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gcs.config import AttitudeDesign, Config
+from gcs.config import Config
 from gcs.control.formation import FormationParams
-from gcs.control.fuzzy import FuzzyAttitudeController, FuzzyDesign, TSFuzzyModel, synthesize
+from gcs.control.fuzzy import FuzzyAttitudeController, FuzzyDesign
 from gcs.frames import quat_from_euler
 from gcs.metrics import MetricsAccumulator, metrics_document
 from gcs.mission import Phase
@@ -33,25 +32,7 @@ from vehicles_sim.models.bicycle import Bicycle
 from vehicles_sim.models.mocap import MocapModel, MocapSample
 from vehicles_sim.models.quadrotor import Quadrotor
 from vehicles_sim.models.wind import WindModel
-from vehicles_sim.params import bicycle_params, mocap_params, quadrotor_params, wind_params
-
-
-@functools.lru_cache(maxsize=8)
-def attitude_design(inertia_kgm2: tuple[float, float, float], att: AttitudeDesign) -> FuzzyDesign:
-    """The LMI design for an airframe (cached: the same inputs give the same gains)."""
-    model = TSFuzzyModel.from_inertia(inertia_kgm2=inertia_kgm2, rate_bounds_radps=att.rate_bounds_radps)
-    return synthesize(
-        model,
-        theorem=att.theorem,
-        disk_q=att.disk_q,
-        disk_r=att.disk_r,
-        gain_bound=att.gain_bound,
-        margin=att.lmi_margin,
-    )
-
-
-def design_for(cfg: Config) -> FuzzyDesign:
-    return attitude_design(tuple(cfg.uav.airframe.inertia_kgm2), cfg.uav.attitude)
+from vehicles_sim.params import bicycle_params, design_for, mocap_params, quadrotor_params, wind_params
 
 
 def formation_params(cfg: Config) -> dict[str, FormationParams]:

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import NamedTuple
+
 
 from gcs.config import Config
 from gcs.control.formation import FormationParams, FormationReference, formation_reference
@@ -22,6 +22,7 @@ from gcs.control.speed import SpeedPI, SpeedPIParams, along_track_speed
 from gcs.control.trajectory import Path, SpeedProfile
 from gcs.estimation import BodyEstimate, BodyEstimator, EstimatorParams
 from gcs.frames import wrap_pi
+from gcs.interfaces import DriveCommand, Request, UavStatus, UgvStatus
 from gcs.mission import AIRBORNE, Event, Mission, MissionInputs, MissionTiming, Phase
 
 # A request is re-sent at this period until the vehicle reports it done (as QGC does).
@@ -31,33 +32,6 @@ _PRESTREAM_S = 0.3
 _AT_HEIGHT_TOL_M = 0.08
 _UGV_STOPPED_MPS = 0.02
 _END_TOL_M = 0.02
-
-
-class UavStatus(NamedTuple):
-    """What the GCS knows of one autopilot (heartbeat, EXTENDED_SYS_STATE)."""
-
-    connected: bool
-    armed: bool
-    offboard: bool
-    landed: bool
-
-
-class UgvStatus(NamedTuple):
-    alive: bool
-    speed_mps: float
-    """Measured (wheel encoder) speed; NaN when unknown, then mocap's is used."""
-
-
-class DriveCommand(NamedTuple):
-    speed_mps: float
-    steer_rad: float
-
-
-class Request(NamedTuple):
-    vehicle: str
-    action: str
-    """'offboard', 'arm', 'disarm', or 'land' (hand the UAV to its autopilot's own
-    landing: the GCS cannot fly it without its mocap pose)."""
 
 
 @dataclass(slots=True)

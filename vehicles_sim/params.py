@@ -1,4 +1,4 @@
-"""Model parameters of the simulated vehicles, from the typed config.
+"""Model parameters of the simulated vehicles (and their attitude design), from the typed config.
 
 The one place where config sections become the models' own parameter structs, shared
 by the in-process simulation and the vehicle processes.
@@ -6,7 +6,10 @@ by the in-process simulation and the vehicle processes.
 
 from __future__ import annotations
 
-from gcs.config import Airframe, Config
+import functools
+
+from gcs.config import Airframe, AttitudeDesign, Config
+from gcs.control.fuzzy import FuzzyDesign, TSFuzzyModel, synthesize
 from vehicles_sim.models.bicycle import BicycleParams
 from vehicles_sim.models.mocap import MocapParams
 from vehicles_sim.models.quadrotor import QuadrotorParams
@@ -61,3 +64,21 @@ def mocap_params(cfg: Config) -> MocapParams:
 def wind_params(cfg: Config) -> WindParams:
     w = cfg.wind
     return WindParams(mean_mps=w.mean_mps, gust_std_mps=w.gust_std_mps, gust_time_constant_s=w.gust_time_constant_s)
+
+
+@functools.lru_cache(maxsize=8)
+def attitude_design(inertia_kgm2: tuple[float, float, float], att: AttitudeDesign) -> FuzzyDesign:
+    """The LMI design for an airframe (cached: the same inputs give the same gains)."""
+    model = TSFuzzyModel.from_inertia(inertia_kgm2=inertia_kgm2, rate_bounds_radps=att.rate_bounds_radps)
+    return synthesize(
+        model,
+        theorem=att.theorem,
+        disk_q=att.disk_q,
+        disk_r=att.disk_r,
+        gain_bound=att.gain_bound,
+        margin=att.lmi_margin,
+    )
+
+
+def design_for(cfg: Config) -> FuzzyDesign:
+    return attitude_design(tuple(cfg.uav.airframe.inertia_kgm2), cfg.uav.attitude)

@@ -87,13 +87,12 @@ from gcs.control.trajectory import Path
 from gcs.estimation import EstimatorParams
 from gcs.runtime import install_stop_signals, load_config_or_exit, ready
 from gcs.schemas import Truth
-from gcs.simulate import design_for
 from vehicles_sim import autopilot as ap_mod
 from vehicles_sim.autopilot import AttitudeSetpoint, Autopilot, PositionSetpoint, Result
 from vehicles_sim.models.noise import BlockStream, normal_stream
 from vehicles_sim.models.quadrotor import Quadrotor
 from vehicles_sim.models.wind import WindModel
-from vehicles_sim.params import quadrotor_params, wind_params
+from vehicles_sim.params import design_for, quadrotor_params, wind_params
 from vehicles_sim.px4_params import MAV_PARAM_TYPE_INT32, SPECS, ParamError, Params, decode_wire, encode_wire
 
 m2 = mavlink2

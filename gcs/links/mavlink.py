@@ -57,7 +57,7 @@ from gcs import frames  # noqa: E402
 from gcs.config import Follower  # noqa: E402
 from gcs.config import Mavlink as MavlinkConfig  # noqa: E402
 from gcs.control.position import AttitudeTarget, PositionReference  # noqa: E402
-from gcs.station import Request, UavStatus  # noqa: E402
+from gcs.interfaces import Request, UavStatus  # noqa: E402
 
 log = logging.getLogger("tandem.mavlink")
 
