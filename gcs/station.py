@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-
 from gcs.config import Config
 from gcs.control.formation import FormationParams, FormationReference, formation_reference
 from gcs.control.position import AttitudeTarget, PositionPID, PositionPIDParams, PositionReference
