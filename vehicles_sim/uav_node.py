@@ -280,6 +280,8 @@ class UavNode:
             "lag_resets": 0,
             "attitude_ticks": 0,
             "setpoints": 0,
+            "attitude_targets": 0,
+            "position_targets": 0,
             "setpoints_rejected": 0,
             "vision": 0,
             "not_for_us": 0,
@@ -832,6 +834,7 @@ class UavNode:
 
     def _on_set_attitude_target(self, peer: Peer, msg, now: float) -> None:
         self._trace("sp", msg.get_seq(), time.monotonic_ns())
+        self._counters["attitude_targets"] += 1
         if not self._for_us(msg.target_system, msg.target_component):
             self._counters["not_for_us"] += 1
             return
@@ -860,6 +863,7 @@ class UavNode:
 
     def _on_set_position_target_local_ned(self, peer: Peer, msg, now: float) -> None:
         self._trace("sp", msg.get_seq(), time.monotonic_ns())
+        self._counters["position_targets"] += 1
         if not self._for_us(msg.target_system, msg.target_component):
             self._counters["not_for_us"] += 1
             return

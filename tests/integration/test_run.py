@@ -114,3 +114,28 @@ def test_ctrl_c_and_a_dying_child_leave_no_process(tmp_path, reaper):
     assert "ugv exited" in stderr
     time.sleep(0.5)
     assert processes_mentioning(str(out2)) == []
+
+
+def test_run_in_position_mode_for_stock_autopilots(tmp_path, reaper):
+    """SET_POSITION_TARGET_LOCAL_NED instead of attitude: the autopilot's own position
+    loop flies the formation reference (how a stock PX4/ArduPilot is driven)."""
+    from gcs.config import DEFAULT_CONFIG_PATH
+
+    cfg_path = tmp_path / "position.toml"
+    cfg_path.write_text(DEFAULT_CONFIG_PATH.read_text().replace('setpoint_mode = "attitude"', 'setpoint_mode = "position"'))
+    out = tmp_path / "run"
+    p = tandem("run", "--no-viewer", "--config", str(cfg_path), "--out", str(out))
+    reaper(p)
+    stdout, stderr = p.communicate(timeout=240)
+    assert p.returncode == 0, f"stdout:\n{stdout}\nstderr:\n{stderr}"
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["completed"] is True
+    for (group, key), bound in PAPER_BOUNDS.items():
+        if group == "uav" and key in ("x_max_m", "y_max_m", "z_max_m", "yaw_max_deg"):
+            assert m[group][key] <= bound, f"{group}.{key} = {m[group][key]}"
+    line = next(x for x in (out / "logs" / "uav1.log").read_text().splitlines() if x.startswith("uav uav1 stats "))
+    stats = json.loads(line.split(" ", 3)[3])
+    # Position targets flew it; attitude targets (thrust 0) only idled the motors on the
+    # ground: while arming and after touchdown.
+    assert stats["position_targets"] > 1000
+    assert stats["attitude_targets"] < stats["position_targets"] / 4
