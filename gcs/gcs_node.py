@@ -14,6 +14,7 @@ import argparse
 import logging
 import math
 import pathlib
+import sys
 import threading
 import time
 from collections import deque
@@ -37,6 +38,7 @@ _PARTIAL_FRAME_WAIT_NS = 2_000_000
 # After done/aborted the loop runs this much longer so the last disarm acks arrive.
 _LINGER_S = 0.5
 _STATUS_HZ = 5.0
+_VIEWER_SWITCH_INTERVAL_S = 0.0005
 
 
 @dataclass
@@ -464,6 +466,10 @@ class Gcs:
             from gcs.viewer import Viewer
         except ImportError:
             return
+        # The viewer's thread holds the GIL for a millisecond or so per render; at
+        # CPython's default 5 ms switch interval a cycle woken meanwhile waits up to
+        # that long. A shorter interval bounds the wait.
+        sys.setswitchinterval(_VIEWER_SWITCH_INTERVAL_S)
         self.viewer = Viewer(self.cfg, self.station)
         rec.event(time.monotonic(), "viewer", {"url": self.viewer.url})
         print(f"viewer: {self.viewer.url}", flush=True)
