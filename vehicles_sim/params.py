@@ -6,7 +6,10 @@ by the in-process simulation and the vehicle processes.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+
+import msgspec
 
 from gcs.config import Airframe, AttitudeDesign, Config
 from gcs.control.fuzzy import FuzzyDesign, TSFuzzyModel, synthesize
@@ -16,54 +19,35 @@ from vehicles_sim.models.quadrotor import QuadrotorParams
 from vehicles_sim.models.wind import WindParams
 
 
+def _take(section, cls, **changes):
+    """``cls`` (a model's parameter dataclass) from the config section's fields of the
+    same names: the config names its keys as the models name their parameters, so the
+    mapping is by name, not a list to keep in step. ``changes`` override."""
+    names = {f.name for f in dataclasses.fields(cls)}
+    values = {k: v for k, v in msgspec.structs.asdict(section).items() if k in names}
+    return cls(**{**values, **changes})
+
+
 def quadrotor_params(airframe: Airframe, *, mass_scale: float = 1.0, inertia_scale: float = 1.0) -> QuadrotorParams:
-    a = airframe
-    return QuadrotorParams(
-        mass_kg=a.mass_kg * mass_scale,
-        inertia_kgm2=tuple(j * inertia_scale for j in a.inertia_kgm2),  # type: ignore[arg-type]
-        arm_length_m=a.arm_length_m,
-        thrust_coeff_N_per_radps2=a.thrust_coeff_N_per_radps2,
-        torque_coeff_m=a.torque_coeff_m,
-        rotor_inertia_kgm2=a.rotor_inertia_kgm2,
-        motor_time_constant_s=a.motor_time_constant_s,
-        motor_speed_min_radps=a.motor_speed_min_radps,
-        motor_speed_max_radps=a.motor_speed_max_radps,
-        drag_coeff_Ns_per_m=a.drag_coeff_Ns_per_m,
+    """The plant; the scales are the model mismatch a robustness run applies to it."""
+    return _take(
+        airframe,
+        QuadrotorParams,
+        mass_kg=airframe.mass_kg * mass_scale,
+        inertia_kgm2=tuple(j * inertia_scale for j in airframe.inertia_kgm2),
     )
 
 
 def bicycle_params(cfg: Config) -> BicycleParams:
-    u = cfg.ugv
-    return BicycleParams(
-        wheelbase_m=u.wheelbase_m,
-        steer_limit_rad=u.steer_limit_rad,
-        steer_rate_limit_radps=u.steer_rate_limit_radps,
-        steer_time_constant_s=u.steer_time_constant_s,
-        speed_max_mps=u.speed_max_mps,
-        drive_time_constant_s=u.drive_time_constant_s,
-        drive_gain=u.drive_gain,
-        rolling_friction_mps2=u.rolling_friction_mps2,
-        accel_max_mps2=u.accel_max_mps2,
-    )
+    return _take(cfg.ugv, BicycleParams)
 
 
 def mocap_params(cfg: Config) -> MocapParams:
-    m = cfg.mocap
-    return MocapParams(
-        rate_hz=m.rate_hz,
-        position_noise_m=m.position_noise_m,
-        attitude_noise_rad=m.attitude_noise_rad,
-        latency_s=m.latency_s,
-        jitter_s=m.jitter_s,
-        dropout_probability=m.dropout_probability,
-        outlier_probability=m.outlier_probability,
-        outlier_m=m.outlier_m,
-    )
+    return _take(cfg.mocap, MocapParams)
 
 
 def wind_params(cfg: Config) -> WindParams:
-    w = cfg.wind
-    return WindParams(mean_mps=w.mean_mps, gust_std_mps=w.gust_std_mps, gust_time_constant_s=w.gust_time_constant_s)
+    return _take(cfg.wind, WindParams)
 
 
 @functools.lru_cache(maxsize=8)
