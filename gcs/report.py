@@ -15,6 +15,14 @@ from gcs.control.trajectory import Path  # noqa: E402
 from gcs.metrics import Series  # noqa: E402
 
 
+def _finish(ax, title: str, ylabel: str, *, xlabel: str = "t [s]", legend_size: int = 7) -> None:
+    ax.set_title(title)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.legend(fontsize=legend_size)
+    ax.grid(alpha=0.3)
+
+
 def write_report(path_out: str | pathlib.Path, *, path: Path, series: Series, metrics: dict) -> pathlib.Path:
     fig, axes = plt.subplots(2, 3, figsize=(15, 8.5), constrained_layout=True)
     t = np.asarray(series.t_s)
@@ -32,53 +40,33 @@ def write_report(path_out: str | pathlib.Path, *, path: Path, series: Series, me
             ax.plot(a[:, 0], a[:, 1], lw=1.5, label=f"{name}")
             ax.plot(r[:, 0], r[:, 1], ":", lw=1, label=f"{name} x_RF (eq. 5)")
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_title("Trajectories (cf. Fig. 8)")
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
+    _finish(ax, "Trajectories (cf. Fig. 8)", "y [m]", xlabel="x [m]")
 
     ax = axes[0, 1]
     ax.plot(t, series.ugv_lateral_m, label="lateral")
     ax.plot(t, series.ugv_longitudinal_m, label="longitudinal")
     ax.axhline(0.1, color="k", lw=0.5, ls="--")
     ax.axhline(-0.1, color="k", lw=0.5, ls="--")
-    ax.set_title("UGV tracking error (cf. Fig. 9)")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("m")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
+    _finish(ax, "UGV tracking error (cf. Fig. 9)", "m", legend_size=8)
 
     ax = axes[0, 2]
     for name, d in series.uav.items():
         ax.plot(t, d["ex"], label=f"{name} x")
         ax.plot(t, d["ey"], label=f"{name} y")
         ax.plot(t, d["ez"], label=f"{name} z")
-    ax.set_title("UAV position error vs formation reference (cf. Fig. 10)")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("m")
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
+    _finish(ax, "UAV position error vs formation reference (cf. Fig. 10)", "m", legend_size=7)
 
     ax = axes[1, 0]
     ax.plot(t, np.degrees(series.ugv_yaw_rad), "k--", label="UGV heading = psi_RF")
     for name, d in series.uav.items():
         ax.plot(t, np.degrees(d["yaw"]), label=f"{name} yaw")
-    ax.set_title("Yaw (cf. Fig. 11)")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("deg")
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
+    _finish(ax, "Yaw (cf. Fig. 11)", "deg", legend_size=7)
 
     ax = axes[1, 1]
     for name, d in series.uav.items():
         ax.plot(t, np.degrees(d["roll"]), label=f"{name} roll")
         ax.plot(t, np.degrees(d["pitch"]), label=f"{name} pitch")
-    ax.set_title("Attitude (cf. Fig. 11)")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("deg")
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
+    _finish(ax, "Attitude (cf. Fig. 11)", "deg", legend_size=7)
 
     ax = axes[1, 2]
     ax.axis("off")
