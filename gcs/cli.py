@@ -142,10 +142,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_gains)
 
     p = sub.add_parser("run", help="start the simulated vehicles and the GCS, run the scenario, print its metrics")
-    _add_config(p)
-    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
-    p.add_argument("--no-viewer", action="store_true", help="do not serve the web view")
-    p.add_argument("--out", type=pathlib.Path, default=None, help="run folder (default runs/<timestamp>)")
+    add_gcs_arguments(p)  # the same options as `tandem gcs`, which it runs
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("gcs", help="the ground workstation alone, against vehicles already running")

@@ -28,7 +28,7 @@ from gcs.mission import Phase
 from gcs.recorder import RunRecorder, default_run_dir
 from gcs.runtime import CycleStats, FixedRateLoop, install_stop_signals, load_config_or_exit, ready
 from gcs.schemas import DriveCmd, GcsStatus, MocapPose, Truth, UgvState
-from gcs.station import Station, StationOutput, UgvStatus
+from gcs.station import Station, StationOutput, UgvStatus, formation_params
 from gcs.trace import Trace
 
 log = logging.getLogger("tandem.gcs")
@@ -103,15 +103,6 @@ class FrameGate:
         return out
 
 
-def _formation_params(cfg: Config):
-    from gcs.control.formation import FormationParams
-
-    return {
-        f.name: FormationParams(mode=f.mode, distance_m=f.distance_m, offset_m=f.offset_m, height_m=f.height_m)
-        for f in cfg.team.followers
-    }
-
-
 class Gcs:
     """The GCS's wiring, one object per run; :meth:`run` is the loop."""
 
@@ -120,7 +111,7 @@ class Gcs:
         self.out_dir = out_dir
         self.viewer_enabled = viewer
         self.station = Station(cfg)
-        self.acc = MetricsAccumulator(self.station.path, _formation_params(cfg), source="truth")
+        self.acc = MetricsAccumulator(self.station.path, formation_params(cfg), source="truth")
         self._truth: dict[str, Truth] = {}
         self._vision_period_ns = int(1e9 / cfg.mavlink.vision_hz)
         self._state_max_age_ns = int(3e9 / cfg.sim.ugv.state_hz) if cfg.sim.ugv.state_hz > 0 else 200_000_000

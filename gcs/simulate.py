@@ -19,12 +19,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gcs.config import Config
-from gcs.control.formation import FormationParams
 from gcs.control.fuzzy import FuzzyAttitudeController, FuzzyDesign
 from gcs.frames import quat_from_euler
 from gcs.metrics import MetricsAccumulator, metrics_document
 from gcs.mission import Phase
-from gcs.station import Station, UavStatus, UgvStatus
+from gcs.station import Station, UavStatus, UgvStatus, formation_params
 from vehicles_sim.flight_controller import FlightController
 from vehicles_sim.models.noise import BlockStream, normal_stream
 from vehicles_sim.models.bicycle import BODY_HEIGHT_M as UGV_BODY_HEIGHT_M
@@ -33,13 +32,6 @@ from vehicles_sim.models.mocap import MocapModel, MocapSample
 from vehicles_sim.models.quadrotor import Quadrotor
 from vehicles_sim.models.wind import WindModel
 from vehicles_sim.params import bicycle_params, design_for, mocap_params, quadrotor_params, wind_params
-
-
-def formation_params(cfg: Config) -> dict[str, FormationParams]:
-    return {
-        f.name: FormationParams(mode=f.mode, distance_m=f.distance_m, offset_m=f.offset_m, height_m=f.height_m)
-        for f in cfg.team.followers
-    }
 
 
 @dataclass

@@ -55,6 +55,14 @@ class StationOutput:
     followers: dict[str, FollowerView] = field(default_factory=dict)
 
 
+def formation_params(cfg: Config) -> dict[str, FormationParams]:
+    """Each follower's formation (eq. 5 leash or leader-frame offset), by name."""
+    return {
+        f.name: FormationParams(mode=f.mode, distance_m=f.distance_m, offset_m=f.offset_m, height_m=f.height_m)
+        for f in cfg.team.followers
+    }
+
+
 def _smoothstep(w: float) -> tuple[float, float]:
     """C1 blend 0..1 and its derivative by w."""
     if w <= 0.0:
@@ -140,13 +148,9 @@ class Station:
             hover_thrust=pp.hover_thrust,
         )
         self.followers: dict[str, _Follower] = {}
-        for f in cfg.team.followers:
-            self.estimators[f.name] = BodyEstimator(eparams)
-            self.followers[f.name] = _Follower(
-                f.name,
-                FormationParams(mode=f.mode, distance_m=f.distance_m, offset_m=f.offset_m, height_m=f.height_m),
-                PositionPID(pid_params),
-            )
+        for name, fparams in formation_params(cfg).items():
+            self.estimators[name] = BodyEstimator(eparams)
+            self.followers[name] = _Follower(name, fparams, PositionPID(pid_params))
         m = cfg.mission
         self.mission = Mission(
             MissionTiming(
