@@ -23,7 +23,7 @@ def _fmt(v: object) -> str:
 
 def metrics_table(metrics: dict) -> str:
     """Human-readable table of a metrics object, the paper's bounds beside the figures."""
-    from gcs.metrics import PAPER_BOUNDS as bounds
+    from gcs.core.metrics import PAPER_BOUNDS as bounds
 
     lines = [f"{'metric':<28}{'value':>10}  {'paper':>8}"]
     for group in ("ugv", "uav"):
@@ -45,12 +45,12 @@ def add_gcs_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from gcs.simulate import simulate
+    from gcs.processes.simulate import simulate
 
     cfg = load_config(args.config)
     res = simulate(cfg, seed=args.seed, out_dir=args.out)
     if args.json:
-        from gcs.recorder import dumps
+        from gcs.adapters.recorder import dumps
 
         print(dumps(res.metrics))
     else:
@@ -61,8 +61,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 
 def cmd_gains(args: argparse.Namespace) -> int:
-    from gcs.control.fuzzy import InfeasibleDesign, gains_document
-    from gcs.simulate import design_for
+    from gcs.core.control.fuzzy import InfeasibleDesign, gains_document
+    from gcs.processes.simulate import design_for
 
     cfg = load_config(args.config)
     try:
@@ -92,15 +92,15 @@ def cmd_gains(args: argparse.Namespace) -> int:
 
 
 def cmd_gcs(args: argparse.Namespace) -> int:
-    from gcs.gcs_node import cmd_gcs as run_gcs
+    from gcs.processes.gcs_node import cmd_gcs as run_gcs
 
     return run_gcs(args)
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from gcs.launcher import print_metrics, run_stack
-    from gcs.recorder import default_run_dir
-    from gcs.runtime import install_stop_signals
+    from gcs.processes.launcher import print_metrics, run_stack
+    from gcs.adapters.recorder import default_run_dir
+    from gcs.processes.runtime import install_stop_signals
 
     cfg = load_config(args.config)
     out = args.out or default_run_dir()
@@ -110,9 +110,9 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    from gcs.launcher import run_vehicles
-    from gcs.recorder import default_run_dir
-    from gcs.runtime import install_stop_signals
+    from gcs.processes.launcher import run_vehicles
+    from gcs.adapters.recorder import default_run_dir
+    from gcs.processes.runtime import install_stop_signals
 
     cfg = load_config(args.config)
     out = args.out or default_run_dir("runs/sim")
@@ -120,7 +120,7 @@ def cmd_sim(args: argparse.Namespace) -> int:
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
-    from gcs.bench import cmd_bench as run
+    from gcs.processes.bench import cmd_bench as run
 
     return run(args)
 

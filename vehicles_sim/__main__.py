@@ -6,9 +6,9 @@ import importlib
 import sys
 
 NODES = {
-    "uav": "vehicles_sim.uav_node",
-    "ugv": "vehicles_sim.ugv_node",
-    "mocap": "vehicles_sim.mocap_node",
+    "uav": "vehicles_sim.nodes.uav_node",
+    "ugv": "vehicles_sim.nodes.ugv_node",
+    "mocap": "vehicles_sim.nodes.mocap_node",
 }
 
 

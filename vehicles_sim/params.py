@@ -12,7 +12,7 @@ import functools
 import msgspec
 
 from gcs.config import Airframe, AttitudeDesign, Config
-from gcs.control.fuzzy import FuzzyDesign, TSFuzzyModel, synthesize
+from gcs.core.control.fuzzy import FuzzyDesign, TSFuzzyModel, synthesize
 from vehicles_sim.models.bicycle import BicycleParams
 from vehicles_sim.models.mocap import MocapParams
 from vehicles_sim.models.quadrotor import QuadrotorParams

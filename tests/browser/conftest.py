@@ -186,7 +186,7 @@ class FrameFeeder:
     carry whatever it is); errors are finite only in the cooperative phase."""
 
     def __init__(self, viewer: Any, station: Any, *, rate_hz: float = 100.0, speed_mps: float = 0.6) -> None:
-        from gcs.viewer import ViewerFrame
+        from gcs.adapters.viewer import ViewerFrame
 
         self._Frame = ViewerFrame
         self.viewer = viewer
@@ -291,8 +291,8 @@ class FrameFeeder:
 def start_viewer(overrides: dict[str, Any] | None = None) -> tuple[Any, Any, Any]:
     """(viewer, station, config) on 127.0.0.1 with a free port."""
     from gcs.config import load_config
-    from gcs.station import Station
-    from gcs.viewer import Viewer
+    from gcs.core.station import Station
+    from gcs.adapters.viewer import Viewer
 
     cfg = load_config(overrides=overrides)
     station = Station(cfg)

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from gcs.config import load_config
-from gcs.links.mavlink import MavlinkLink
+from gcs.adapters.links.mavlink import MavlinkLink
 
 pytestmark = pytest.mark.timeout(240)
 

@@ -19,7 +19,7 @@ try:
 except ImportError as exc:  # a clear collection error, never a skip
     raise ImportError("the browser tests drive Chromium with playwright: pip install -e '.[test]'") from exc
 
-from gcs.viewer import (
+from gcs.adapters.viewer import (
     ViewerFrame,
     controls_enabled,
     health_markdown,

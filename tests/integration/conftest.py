@@ -37,7 +37,7 @@ import pytest  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 from gcs.config import Config, load_config, save_config  # noqa: E402
-from gcs.launcher import Child, Stack, free_port, resolve_ports  # noqa: E402
+from gcs.processes.launcher import Child, Stack, free_port, resolve_ports  # noqa: E402
 
 
 def free_udp_port() -> int:
@@ -78,7 +78,7 @@ def mavlink_port(cfg: Config, name: str | None = None) -> int:
 
 
 class Spawner:
-    """Real child processes (a :class:`gcs.launcher.Stack`), reaped on :meth:`close`."""
+    """Real child processes (a :class:`gcs.processes.launcher.Stack`), reaped on :meth:`close`."""
 
     def __init__(self, directory: pathlib.Path) -> None:
         self.dir = directory

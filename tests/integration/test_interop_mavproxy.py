@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from vehicles_sim.px4_params import SPECS
+from vehicles_sim.autopilot.px4_params import SPECS
 
 pytestmark = pytest.mark.timeout(60)
 

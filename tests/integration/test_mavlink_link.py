@@ -5,7 +5,7 @@ pymavlink directly: heartbeat with a configurable autopilot flavour and custom m
 EXTENDED_SYS_STATE, LOCAL_POSITION_NED, ATTITUDE; it acks COMMAND_LONG with a
 configurable result, delay, IN_PROGRESS first, or dropping the first N attempts; it
 answers PARAM_SET / PARAM_REQUEST_READ; and it records every message it receives, so
-the tests decode what the link put on the wire independently of ``gcs.frames``.
+the tests decode what the link put on the wire independently of ``gcs.core.frames``.
 """
 
 from __future__ import annotations
@@ -27,9 +27,9 @@ os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mav2  # noqa: E402
 
-from gcs.control.position import AttitudeTarget, PositionReference  # noqa: E402
-from gcs.links.mavlink import MavlinkLink  # noqa: E402
-from gcs.station import Request  # noqa: E402
+from gcs.core.control.position import AttitudeTarget, PositionReference  # noqa: E402
+from gcs.adapters.links.mavlink import MavlinkLink  # noqa: E402
+from gcs.core.station import Request  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 KEY = bytes(range(32))
@@ -46,7 +46,7 @@ PX4_AUTO_LAND = px4_mode(4, 6)
 
 def euler_of_wire_quaternion(q: list[float]) -> tuple[float, float, float]:
     """ZYX roll, pitch, yaw of a MAVLink (w, x, y, z) quaternion, written out here so
-    the test does not lean on gcs.frames."""
+    the test does not lean on gcs.core.frames."""
     w, x, y, z = q
     roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
     pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
@@ -657,7 +657,7 @@ def test_position_target_conversion():
 
 
 def test_vision_pose_and_odometry_conversion():
-    from gcs.frames import quat_from_euler  # the caller's side: an ENU/FLU pose
+    from gcs.core.frames import quat_from_euler  # the caller's side: an ENU/FLU pose
 
     peer = FakeAutopilot()
     q_enu = quat_from_euler(0.1, 0.05, 0.3)

@@ -11,8 +11,8 @@ import time
 import pytest
 
 from gcs.config import load_config
-from gcs.metrics import PAPER_BOUNDS
-from gcs.simulate import simulate
+from gcs.core.metrics import PAPER_BOUNDS
+from gcs.processes.simulate import simulate
 
 pytestmark = pytest.mark.timeout(300)
 

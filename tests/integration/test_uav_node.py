@@ -12,11 +12,11 @@ import time
 import pytest
 from pymavlink import mavutil
 
-from gcs import frames
-from gcs.bus import Bus, zenoh_settings
-from gcs.links.mavlink import decode_mode
-from gcs.schemas import Truth
-from vehicles_sim.px4_params import SPECS
+from gcs.core import frames
+from gcs.adapters.bus import Bus, zenoh_settings
+from gcs.adapters.links.mavlink import decode_mode
+from gcs.adapters.schemas import Truth
+from vehicles_sim.autopilot.px4_params import SPECS
 
 pytestmark = pytest.mark.timeout(90)
 

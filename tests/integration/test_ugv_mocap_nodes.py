@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 import zenoh
 
-from gcs.bus import Bus, zenoh_settings
+from gcs.adapters.bus import Bus, zenoh_settings
 from gcs.config import load_config, save_config
-from gcs.launcher import Stack, resolve_ports
-from gcs.schemas import DriveCmd, MocapPose, UgvState
+from gcs.processes.launcher import Stack, resolve_ports
+from gcs.adapters.schemas import DriveCmd, MocapPose, UgvState
 
 pytestmark = pytest.mark.timeout(120)
 

@@ -7,8 +7,8 @@ import sys
 import pytest
 
 from gcs.config import load_config
-from gcs.metrics import PAPER_BOUNDS as PAPER
-from gcs.simulate import simulate
+from gcs.core.metrics import PAPER_BOUNDS as PAPER
+from gcs.processes.simulate import simulate
 
 
 def assert_within_paper(metrics, scale=1.0):

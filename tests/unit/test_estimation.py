@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from gcs.estimation import BodyEstimator, EstimatorParams
-from gcs.frames import quat_from_euler
+from gcs.core.estimation import BodyEstimator, EstimatorParams
+from gcs.core.frames import quat_from_euler
 
 P = EstimatorParams(position_gain=0.5, velocity_gain=0.1, gate_m=0.15, stale_after_s=0.1)
 

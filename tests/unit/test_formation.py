@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from gcs.control.formation import FormationParams, formation_reference
+from gcs.core.control.formation import FormationParams, formation_reference
 
 EQ5 = FormationParams(mode="eq5", distance_m=0.5, offset_m=(0.0, 0.0), height_m=1.0)
 

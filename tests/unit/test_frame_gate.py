@@ -1,7 +1,7 @@
 """When a mocap-triggered GCS cycle runs (gcs/gcs_node.FrameGate)."""
 
-from gcs.gcs_node import FrameGate
-from gcs.schemas import MocapPose
+from gcs.processes.gcs_node import FrameGate
+from gcs.adapters.schemas import MocapPose
 
 MS = 1_000_000
 

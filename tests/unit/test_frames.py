@@ -8,7 +8,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
-from gcs import frames
+from gcs.core import frames
 
 angles = st.floats(min_value=-3.0, max_value=3.0, allow_nan=False)
 small = st.floats(min_value=-1.4, max_value=1.4, allow_nan=False)

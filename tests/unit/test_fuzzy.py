@@ -12,7 +12,7 @@ import cvxpy as cp
 import numpy as np
 import pytest
 
-from gcs.control.fuzzy import (
+from gcs.core.control.fuzzy import (
     FuzzyAttitudeController,
     FuzzyDesign,
     InfeasibleDesign,

@@ -1,6 +1,6 @@
 """Mission phases: the nominal sequence, requests and failsafes."""
 
-from gcs.mission import Mission, MissionInputs, MissionTiming, Phase
+from gcs.core.mission import Mission, MissionInputs, MissionTiming, Phase
 
 T = MissionTiming(hover_s=1.0, join_s=1.0, settle_s=0.5, stop_hold_s=1.0, timeout_s=60.0, trajectory_s=5.0)
 

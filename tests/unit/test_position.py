@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from gcs.control.position import (
+from gcs.core.control.position import (
     GRAVITY_MPS2,
     PositionPID,
     PositionPIDParams,

@@ -1,4 +1,4 @@
-"""Pure pursuit, eq. 22 (gcs.control.pure_pursuit), open loop and closed on the bicycle."""
+"""Pure pursuit, eq. 22 (gcs.core.control.pure_pursuit), open loop and closed on the bicycle."""
 
 from __future__ import annotations
 
@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from gcs.control.pure_pursuit import PurePursuit, PurePursuitParams
-from gcs.control.speed import SpeedPI, SpeedPIParams, along_track_speed
-from gcs.control.trajectory import DEFAULT_WAYPOINTS_M, Path, SpeedProfile
+from gcs.core.control.pure_pursuit import PurePursuit, PurePursuitParams
+from gcs.core.control.speed import SpeedPI, SpeedPIParams, along_track_speed
+from gcs.core.control.trajectory import DEFAULT_WAYPOINTS_M, Path, SpeedProfile
 from vehicles_sim.models.bicycle import Bicycle, BicycleParams
 
 L = 0.256  # QCar wheelbase

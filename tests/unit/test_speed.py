@@ -1,4 +1,4 @@
-"""Feedforward + PI speed control, eq. 23 (gcs.control.speed)."""
+"""Feedforward + PI speed control, eq. 23 (gcs.core.control.speed)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from gcs.control.speed import SpeedPI, SpeedPIParams, along_track_speed
+from gcs.core.control.speed import SpeedPI, SpeedPIParams, along_track_speed
 from vehicles_sim.models.bicycle import Bicycle, BicycleParams
 
 

@@ -5,9 +5,9 @@ import math
 import pytest
 
 from gcs.config import load_config
-from gcs.frames import quat_from_euler
-from gcs.mission import Phase
-from gcs.station import Station, UavStatus, UgvStatus
+from gcs.core.frames import quat_from_euler
+from gcs.core.mission import Phase
+from gcs.core.station import Station, UavStatus, UgvStatus
 
 
 def feed(st: Station, t: float, *, uav_z: float = 0.0, skip=()):

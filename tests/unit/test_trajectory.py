@@ -1,4 +1,4 @@
-"""Path geometry, projection and the speed profile (gcs.control.trajectory)."""
+"""Path geometry, projection and the speed profile (gcs.core.control.trajectory)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from gcs.control.trajectory import DEFAULT_WAYPOINTS_M, Path, SpeedProfile
+from gcs.core.control.trajectory import DEFAULT_WAYPOINTS_M, Path, SpeedProfile
 
 
 def _circle_waypoints(radius_m: float, sweep_rad: float, n: int) -> list[tuple[float, float]]:

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.frames import quat_multiply, quat_normalize
+from gcs.core.frames import quat_multiply, quat_normalize
 from vehicles_sim.models.noise import normal_stream, uniform_stream
 
 

@@ -40,7 +40,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from gcs.control.trajectory import Path
+from gcs.core.control.trajectory import Path
 
 __all__ = ["PurePursuit", "PurePursuitParams", "PursuitCommand"]
 

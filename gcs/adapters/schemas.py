@@ -4,7 +4,7 @@ Each payload is a versioned msgspec struct, encoded as JSON with the encoding st
 ``application/json;tandem.<Type>.v1``. Decoding is strict: unknown fields, missing
 fields, wrong types and non-finite numbers (JSON has none; msgspec writes them as null,
 which then fails the float check) are rejected. A receiver drops and counts such a
-payload and keeps running (see :class:`gcs.bus.Subscription`).
+payload and keeps running (see :class:`gcs.adapters.bus.Subscription`).
 
 Times are ``time.monotonic_ns()`` of the sending host (one clock for every process on
 a host); positions are ENU metres and quaternions ``(w, x, y, z)``.

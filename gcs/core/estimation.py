@@ -15,7 +15,7 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-from gcs.frames import euler_from_quat, wrap_pi
+from gcs.core.frames import euler_from_quat, wrap_pi
 
 # Consecutive gated samples after which the filter is re-initialised on the new data.
 _REINIT_AFTER = 5

@@ -7,7 +7,7 @@ Rules it keeps (ARCHITECTURE.md, and zenoh-python's own advice):
 - Command topics publish with ``Priority.REAL_TIME``, ``express=True`` and
   ``CongestionControl.DROP``; their receivers keep only the newest sample
   (``RingChannel(1)``): a late command is worse than none.
-- Payloads are the schemas of :mod:`gcs.schemas`, decoded strictly. A payload that does
+- Payloads are the schemas of :mod:`gcs.adapters.schemas`, decoded strictly. A payload that does
   not decode (or has the wrong encoding) is dropped, counted, and logged at most every
   few seconds; the node keeps running.
 - Each process holds a liveliness token ``tandem/<dep>/alive/<node>`` for as long as its
@@ -29,7 +29,7 @@ from typing import Generic, TypeVar
 import msgspec
 import zenoh
 
-from gcs import schemas
+from gcs.adapters import schemas
 from gcs.config import Config
 
 log = logging.getLogger("tandem.bus")

@@ -13,7 +13,7 @@ caller's monotonic clock) and every input is a method call:
   each returning a MAVLink ``MAV_RESULT`` value (:class:`Result`).
 
 Everything is in the project's frames (world ENU, body FLU, quaternions ``wxyz``); the
-MAVLink node converts NED/FRD at its boundary with :mod:`gcs.frames`. Setpoint fields
+MAVLink node converts NED/FRD at its boundary with :mod:`gcs.core.frames`. Setpoint fields
 that a client marked "ignore" arrive as ``None``.
 
 What it implements of PX4 (commander, navigator, mc_pos_control, EKF2 with vision):
@@ -47,14 +47,14 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
 
-from gcs.control.fuzzy import FuzzyAttitudeController
-from gcs.control.position import GRAVITY_MPS2, AttitudeTarget, PositionPID, PositionPIDParams, PositionReference
-from gcs.estimation import BodyEstimator, EstimatorParams
-from gcs.frames import euler_from_quat, quat_normalize, wrap_pi
-from vehicles_sim import px4_params
-from vehicles_sim.flight_controller import OFFBOARD_SETPOINT_TIMEOUT_S, FlightController
+from gcs.core.control.fuzzy import FuzzyAttitudeController
+from gcs.core.control.position import GRAVITY_MPS2, AttitudeTarget, PositionPID, PositionPIDParams, PositionReference
+from gcs.core.estimation import BodyEstimator, EstimatorParams
+from gcs.core.frames import euler_from_quat, quat_normalize, wrap_pi
+from vehicles_sim.autopilot import px4_params
+from vehicles_sim.autopilot.flight_controller import OFFBOARD_SETPOINT_TIMEOUT_S, FlightController
 from vehicles_sim.models.quadrotor import QuadrotorParams
-from vehicles_sim.px4_params import Params
+from vehicles_sim.autopilot.px4_params import Params
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]

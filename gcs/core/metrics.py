@@ -18,9 +18,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from gcs.control.formation import FormationParams, formation_reference
-from gcs.control.trajectory import Path
-from gcs.frames import wrap_pi
+from gcs.core.control.formation import FormationParams, formation_reference
+from gcs.core.control.trajectory import Path
+from gcs.core.frames import wrap_pi
 
 SCHEMA = "tandem.metrics.v1"
 

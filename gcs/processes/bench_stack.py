@@ -2,7 +2,7 @@
 
 - ``mocap_to_setpoint_ms``: from the mocap process publishing a frame to the UAV
   process receiving the MAVLink setpoint computed from it, and to the UGV process
-  receiving its DriveCmd — joined from the processes' traces (``gcs.trace``) on one
+  receiving its DriveCmd — joined from the processes' traces (``gcs.adapters.trace``) on one
   host clock.
 - ``stack_cpu_percent``: CPU time of every process of the run (launcher included) per
   second of real time, from /proc, without and with the viewer.
@@ -21,9 +21,9 @@ import time
 import numpy as np
 
 from gcs.config import Config
-from gcs.launcher import run_stack
-from gcs.trace import ENV as TRACE_ENV
-from gcs.trace import load as load_trace
+from gcs.processes.launcher import run_stack
+from gcs.adapters.trace import ENV as TRACE_ENV
+from gcs.adapters.trace import load as load_trace
 
 _CLK_TCK = os.sysconf("SC_CLK_TCK")
 
@@ -146,7 +146,7 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
             per_vehicle.setdefault(k, []).extend(v)
             lat_all.extend(v)
     try:
-        import gcs.viewer  # noqa: F401
+        import gcs.adapters.viewer  # noqa: F401
 
         cpu, _, run = run_traced(cfg, viewer=True)
         cpu_v.append(cpu)

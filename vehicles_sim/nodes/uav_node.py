@@ -7,17 +7,17 @@ One thread, one fixed-rate loop on ``time.monotonic()``:
 - physics: the :class:`~vehicles_sim.models.quadrotor.Quadrotor` at
   ``rates.physics_hz`` with wind, stepped in whole steps to catch up with the wall
   clock (a stall of more than 0.25 s is skipped, not replayed, and counted);
-- the autopilot (:mod:`vehicles_sim.autopilot`: modes, failsafes, vision-aided estimate,
+- the autopilot (:mod:`vehicles_sim.autopilot.commander`: modes, failsafes, vision-aided estimate,
   position control, the fuzzy attitude loop and mixer) at ``rates.attitude_hz`` on a
   noisy IMU (model truth plus ``sim.imu_*`` noise) and a barometer;
-- MAVLink 2 over UDP (:class:`~vehicles_sim.mavlink_server.MavlinkServer`): the loop
+- MAVLink 2 over UDP (:class:`~vehicles_sim.nodes.mavlink_server.MavlinkServer`): the loop
   sleeps in ``select`` on the socket until the next attitude tick, so a setpoint is
   taken the moment it arrives and flown at the next tick;
 - Zenoh: the true state on ``tandem/<dep>/sim/<name>/truth`` every attitude tick, for
   the mocap simulator and the recorder (published from the loop, never a callback).
 
 This module is the MAVLink boundary: NED/FRD on the wire, ENU/FLU inside, converted
-with :mod:`gcs.frames` only. What it speaks (PX4's behaviour unless noted):
+with :mod:`gcs.core.frames` only. What it speaks (PX4's behaviour unless noted):
 
 - HEARTBEAT 1 Hz (MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4, PX4 custom modes); streams per
   link at ``[sim.uav].telemetry_hz`` (SET_MESSAGE_INTERVAL / GET_MESSAGE_INTERVAL per
@@ -41,7 +41,7 @@ with :mod:`gcs.frames` only. What it speaks (PX4's behaviour unless noted):
   origin (:data:`ORIGIN_LAT_DEG`, ...: the same one GLOBAL_POSITION_INT and
   HOME_POSITION use); NaN, or an altitude less than 0.5 m above the vehicle, means
   ``MIS_TAKEOFF_ALT`` above it.
-- Parameters (:mod:`vehicles_sim.px4_params`, PX4 bytewise encoding), missions (always
+- Parameters (:mod:`vehicles_sim.autopilot.px4_params`, PX4 bytewise encoding), missions (always
   empty: lists answer MISSION_COUNT 0 per mission type, clear-all and an upload of 0
   items are acked ACCEPTED, other uploads NO_SPACE), TIMESYNC (tc1 = our monotonic ns),
   PING, MAVLink FTP (an empty file system: every open NAKs FileNotFound, so MAVProxy
@@ -75,25 +75,25 @@ from dataclasses import dataclass
 import numpy as np
 
 # First: importing it sets MAVLINK20 before anything imports pymavlink.
-from vehicles_sim.mavlink_server import MavlinkServer, Peer, mavlink2  # noqa: I001
+from vehicles_sim.nodes.mavlink_server import MavlinkServer, Peer, mavlink2  # noqa: I001
 
-from gcs import frames
-from gcs.trace import Trace
-from gcs.bus import Bus, zenoh_settings
+from gcs.core import frames
+from gcs.adapters.trace import Trace
+from gcs.adapters.bus import Bus, zenoh_settings
 from gcs.config import Config, Follower
-from gcs.control.fuzzy import FuzzyAttitudeController
-from gcs.control.position import PositionPIDParams
-from gcs.control.trajectory import Path
-from gcs.estimation import EstimatorParams
-from gcs.runtime import install_stop_signals, load_config_or_exit, ready
-from gcs.schemas import Truth
-from vehicles_sim import autopilot as ap_mod
-from vehicles_sim.autopilot import AttitudeSetpoint, Autopilot, PositionSetpoint, Result
+from gcs.core.control.fuzzy import FuzzyAttitudeController
+from gcs.core.control.position import PositionPIDParams
+from gcs.core.control.trajectory import Path
+from gcs.core.estimation import EstimatorParams
+from gcs.processes.runtime import install_stop_signals, load_config_or_exit, ready
+from gcs.adapters.schemas import Truth
+from vehicles_sim.autopilot import commander as ap_mod
+from vehicles_sim.autopilot.commander import AttitudeSetpoint, Autopilot, PositionSetpoint, Result
 from vehicles_sim.models.noise import BlockStream, normal_stream
 from vehicles_sim.models.quadrotor import Quadrotor
 from vehicles_sim.models.wind import WindModel
 from vehicles_sim.params import design_for, quadrotor_params, wind_params
-from vehicles_sim.px4_params import MAV_PARAM_TYPE_INT32, SPECS, ParamError, Params, decode_wire, encode_wire
+from vehicles_sim.autopilot.px4_params import MAV_PARAM_TYPE_INT32, SPECS, ParamError, Params, decode_wire, encode_wire
 
 m2 = mavlink2
 

@@ -16,10 +16,10 @@ import time
 
 import numpy as np
 
-from gcs.bus import Bus, zenoh_settings
-from gcs.runtime import install_stop_signals, load_config_or_exit, ready
-from gcs.schemas import MocapPose, Truth
-from gcs.trace import Trace
+from gcs.adapters.bus import Bus, zenoh_settings
+from gcs.processes.runtime import install_stop_signals, load_config_or_exit, ready
+from gcs.adapters.schemas import MocapPose, Truth
+from gcs.adapters.trace import Trace
 from vehicles_sim.models.mocap import MocapModel, MocapSample
 from vehicles_sim.params import mocap_params
 

@@ -74,7 +74,7 @@ def _pct(values, q: float) -> float:
 
 def bench_simulate(cfg: Config, *, runs: int) -> tuple[float, list[int]]:
     """Median real-time factor of ``tandem simulate`` and the GCS cycle times."""
-    from gcs.simulate import design_for, simulate
+    from gcs.processes.simulate import design_for, simulate
 
     design_for(cfg)  # the synthesis is a one-off, measured on its own
     factors = []
@@ -96,7 +96,7 @@ def bench_lmi(config_path, *, runs: int) -> dict:
     code = (
         "import time, json, cvxpy\n"
         "from gcs.config import load_config\n"
-        "from gcs.control.fuzzy import TSFuzzyModel, synthesize\n"
+        "from gcs.core.control.fuzzy import TSFuzzyModel, synthesize\n"
         f"cfg = load_config({json.dumps(str(config_path) if config_path else '')} or None)\n"
         "a = cfg.uav.attitude\n"
         "m = TSFuzzyModel.from_inertia(inertia_kgm2=tuple(cfg.uav.airframe.inertia_kgm2), rate_bounds_radps=a.rate_bounds_radps)\n"
@@ -141,7 +141,7 @@ def run_bench(*, config_path=None, quick: bool = False, stack: bool = True) -> d
         "scale": bench_scale(config_path, counts=(1, 2, 4, 8), runs=1),
     }
     if stack:
-        from gcs.bench_stack import bench_stack
+        from gcs.processes.bench_stack import bench_stack
 
         doc.update(bench_stack(cfg, quick=quick))
     return doc
@@ -193,7 +193,7 @@ def cmd_bench(args) -> int:
     t0 = time.perf_counter()
     doc = run_bench(config_path=args.config, quick=args.quick, stack=not args.no_stack)
     if args.json:
-        from gcs.recorder import dumps
+        from gcs.adapters.recorder import dumps
 
         print(dumps(doc))
     else:

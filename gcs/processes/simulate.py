@@ -1,6 +1,6 @@
 """``tandem simulate``: the whole team in one process, on a simulated clock.
 
-The same :class:`~gcs.station.Station` that the distributed GCS runs is driven here by
+The same :class:`~gcs.core.station.Station` that the distributed GCS runs is driven here by
 the vehicle models of ``vehicles_sim`` at the rates and delays of the real stack: the
 quadrotor's RK4 at ``physics_hz``, the onboard fuzzy attitude loop at ``attitude_hz``,
 the GCS at ``gcs_hz``, mocap frames at their rate arriving after their latency. Nothing
@@ -19,12 +19,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from gcs.config import Config
-from gcs.control.fuzzy import FuzzyAttitudeController, FuzzyDesign
-from gcs.frames import quat_from_euler
-from gcs.metrics import MetricsAccumulator, metrics_document
-from gcs.mission import Phase
-from gcs.station import Station, UavStatus, UgvStatus, formation_params
-from vehicles_sim.flight_controller import FlightController
+from gcs.core.control.fuzzy import FuzzyAttitudeController, FuzzyDesign
+from gcs.core.frames import quat_from_euler
+from gcs.core.metrics import MetricsAccumulator, metrics_document
+from gcs.core.mission import Phase
+from gcs.core.station import Station, UavStatus, UgvStatus, formation_params
+from vehicles_sim.autopilot.flight_controller import FlightController
 from vehicles_sim.models.noise import BlockStream, normal_stream
 from vehicles_sim.models.bicycle import BODY_HEIGHT_M as UGV_BODY_HEIGHT_M
 from vehicles_sim.models.bicycle import Bicycle
@@ -108,7 +108,7 @@ def simulate(
     events: list[dict] = []
     recorder = None
     if out_dir is not None:
-        from gcs.recorder import RunRecorder
+        from gcs.adapters.recorder import RunRecorder
 
         recorder = RunRecorder(out_dir)
 
@@ -222,7 +222,7 @@ def simulate(
             "nonfinite_setpoints": sum(uv.fc.nonfinite_setpoints for uv in uavs),
         }
         if recorder is not None:
-            from gcs.report import write_report
+            from gcs.adapters.report import write_report
 
             recorder.write_json("metrics.json", metrics)
             write_report(recorder.dir / "report.png", path=path, series=acc.series, metrics=metrics)

@@ -2,7 +2,7 @@
 
 Every parameter here exists in PX4 (v1.14/v1.15) under the same name and type, and
 its default is PX4's except where a comment says why not. Each one takes effect in
-:mod:`vehicles_sim.autopilot` (or the node's MAVLink layer) when set, except
+:mod:`vehicles_sim.autopilot.commander` (or the node's MAVLink layer) when set, except
 ``MAV_SYS_ID`` and ``MAV_TYPE``, which, as on PX4, apply at the next start.
 
 Wire encoding: PX4 advertises ``MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE``, i.e.

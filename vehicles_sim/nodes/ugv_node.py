@@ -15,12 +15,12 @@ import pathlib
 import threading
 import time
 
-from gcs.bus import Bus, zenoh_settings
-from gcs.control.trajectory import Path
-from gcs.frames import quat_from_euler
-from gcs.runtime import FixedRateLoop, install_stop_signals, load_config_or_exit, ready
-from gcs.schemas import DriveCmd, Truth, UgvState
-from gcs.trace import Trace
+from gcs.adapters.bus import Bus, zenoh_settings
+from gcs.core.control.trajectory import Path
+from gcs.core.frames import quat_from_euler
+from gcs.processes.runtime import FixedRateLoop, install_stop_signals, load_config_or_exit, ready
+from gcs.adapters.schemas import DriveCmd, Truth, UgvState
+from gcs.adapters.trace import Trace
 from vehicles_sim.models.bicycle import BODY_HEIGHT_M, Bicycle
 from vehicles_sim.params import bicycle_params
 

@@ -1,6 +1,6 @@
 """``tandem gcs --config F``: the ground workstation as a process.
 
-Mocap poses arrive on Zenoh and feed the :class:`~gcs.station.Station`; each cycle of
+Mocap poses arrive on Zenoh and feed the :class:`~gcs.core.station.Station`; each cycle of
 its fixed-rate loop sends the UGV a DriveCmd on Zenoh and every UAV its setpoint over
 MAVLink (with the UAV's fused mocap pose forwarded as VISION_POSITION_ESTIMATE, as a
 lab's mocap bridge does), executes the station's requests (offboard, arm, disarm) as
@@ -20,16 +20,16 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 
-from gcs.bus import Bus, zenoh_settings
+from gcs.adapters.bus import Bus, zenoh_settings
 from gcs.config import Config
-from gcs.links.mavlink import MavlinkLink
-from gcs.metrics import MetricsAccumulator, metrics_document
-from gcs.mission import Phase
-from gcs.recorder import RunRecorder, default_run_dir
-from gcs.runtime import CycleStats, FixedRateLoop, install_stop_signals, load_config_or_exit, ready
-from gcs.schemas import DriveCmd, GcsStatus, MocapPose, Truth, UgvState
-from gcs.station import Station, StationOutput, UgvStatus, formation_params
-from gcs.trace import Trace
+from gcs.adapters.links.mavlink import MavlinkLink
+from gcs.core.metrics import MetricsAccumulator, metrics_document
+from gcs.core.mission import Phase
+from gcs.adapters.recorder import RunRecorder, default_run_dir
+from gcs.processes.runtime import CycleStats, FixedRateLoop, install_stop_signals, load_config_or_exit, ready
+from gcs.adapters.schemas import DriveCmd, GcsStatus, MocapPose, Truth, UgvState
+from gcs.core.station import Station, StationOutput, UgvStatus, formation_params
+from gcs.adapters.trace import Trace
 
 log = logging.getLogger("tandem.gcs")
 
@@ -301,7 +301,7 @@ class Gcs:
             rec.write_json("metrics.json", metrics)
             rec.close()
             try:
-                from gcs.report import write_report
+                from gcs.adapters.report import write_report
 
                 write_report(self.out_dir / "report.png", path=self.station.path, series=self.acc.series, metrics=metrics)
             except Exception:  # a report must never hide the run's result
@@ -336,7 +336,7 @@ class Gcs:
     def _score(self, t: float, out: StationOutput) -> None:
         """Errors from the simulator's truth when it is there; from mocap otherwise."""
         ugv = self.cfg.ugv.name
-        from gcs.frames import euler_from_quat
+        from gcs.core.frames import euler_from_quat
 
         tr = self._truth.get(ugv)
         names = [f.name for f in self.cfg.team.followers]
@@ -391,8 +391,8 @@ class Gcs:
         )
 
     def _viewer_frame(self, t: float, out: StationOutput, links: dict[str, MavlinkLink], ugv_alive: bool, loop):
-        from gcs.frames import quat_from_euler
-        from gcs.viewer import ViewerFrame
+        from gcs.core.frames import quat_from_euler
+        from gcs.adapters.viewer import ViewerFrame
 
         st = self.station
         now_ns = int(t * 1e9)
@@ -454,7 +454,7 @@ class Gcs:
 
     def _start_viewer(self, rec: RunRecorder) -> None:
         try:
-            from gcs.viewer import Viewer
+            from gcs.adapters.viewer import Viewer
         except ImportError:
             return
         # The viewer's thread holds the GIL for a millisecond or so per render; at

@@ -18,7 +18,7 @@ Rules kept here:
   ``target_system`` are used (others are counted); with a signing key every outgoing
   frame is signed and unsigned or badly signed incoming frames are rejected and counted.
 - ENU/FLU inside the project, NED/FRD on the wire. Every conversion happens in this
-  module through :mod:`gcs.frames`, nowhere else.
+  module through :mod:`gcs.core.frames`, nowhere else.
 - A setpoint holding any non-finite value is not sent (counted in
   ``setpoints_rejected``). NaN appears on the wire only where the MAVLink spec defines
   it as "unknown"/"unset" for a field the caller did not give (vision covariance,
@@ -53,11 +53,11 @@ from typing import Any  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
-from gcs import frames  # noqa: E402
+from gcs.core import frames  # noqa: E402
 from gcs.config import Follower  # noqa: E402
 from gcs.config import Mavlink as MavlinkConfig  # noqa: E402
-from gcs.control.position import AttitudeTarget, PositionReference  # noqa: E402
-from gcs.interfaces import Request, UavStatus  # noqa: E402
+from gcs.core.control.position import AttitudeTarget, PositionReference  # noqa: E402
+from gcs.core.interfaces import Request, UavStatus  # noqa: E402
 
 log = logging.getLogger("tandem.mavlink")
 

@@ -11,8 +11,8 @@ matplotlib.use("Agg")  # files only; never a window (CI and servers have no scre
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from gcs.control.trajectory import Path  # noqa: E402
-from gcs.metrics import Series  # noqa: E402
+from gcs.core.control.trajectory import Path  # noqa: E402
+from gcs.core.metrics import Series  # noqa: E402
 
 
 def _finish(ax, title: str, ylabel: str, *, xlabel: str = "t [s]", legend_size: int = 7) -> None:

@@ -330,7 +330,7 @@ class ViewerFrame:
     """Mission clock (s); charts and trails are sampled by it. A clock that goes back
     (a new run) clears the history."""
     phase: str
-    """Mission phase name, e.g. ``'cooperative'`` (gcs.mission.Phase values)."""
+    """Mission phase name, e.g. ``'cooperative'`` (gcs.core.mission.Phase values)."""
     ugv: tuple[float, float, float] | None = None
     """UGV rear-axle point and heading ``(x_m, y_m, yaw_rad)``; None: not tracked."""
     uavs: Mapping[str, tuple[Vec3, Quat]] = field(default_factory=dict)

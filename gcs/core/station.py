@@ -14,15 +14,15 @@ import math
 from dataclasses import dataclass, field
 
 from gcs.config import Config
-from gcs.control.formation import FormationParams, FormationReference, formation_reference
-from gcs.control.position import AttitudeTarget, PositionPID, PositionPIDParams, PositionReference
-from gcs.control.pure_pursuit import PurePursuit, PurePursuitParams
-from gcs.control.speed import SpeedPI, SpeedPIParams, along_track_speed
-from gcs.control.trajectory import Path, SpeedProfile
-from gcs.estimation import BodyEstimate, BodyEstimator, EstimatorParams
-from gcs.frames import wrap_pi
-from gcs.interfaces import DriveCommand, Request, UavStatus, UgvStatus
-from gcs.mission import AIRBORNE, Event, Mission, MissionInputs, MissionTiming, Phase
+from gcs.core.control.formation import FormationParams, FormationReference, formation_reference
+from gcs.core.control.position import AttitudeTarget, PositionPID, PositionPIDParams, PositionReference
+from gcs.core.control.pure_pursuit import PurePursuit, PurePursuitParams
+from gcs.core.control.speed import SpeedPI, SpeedPIParams, along_track_speed
+from gcs.core.control.trajectory import Path, SpeedProfile
+from gcs.core.estimation import BodyEstimate, BodyEstimator, EstimatorParams
+from gcs.core.frames import wrap_pi
+from gcs.core.interfaces import DriveCommand, Request, UavStatus, UgvStatus
+from gcs.core.mission import AIRBORNE, Event, Mission, MissionInputs, MissionTiming, Phase
 
 # A request is re-sent at this period until the vehicle reports it done (as QGC does).
 _REQUEST_RETRY_S = 1.0

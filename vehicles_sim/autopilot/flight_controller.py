@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import math
 
-from gcs.control.fuzzy import FuzzyAttitudeController
-from gcs.control.position import AttitudeTarget
+from gcs.core.control.fuzzy import FuzzyAttitudeController
+from gcs.core.control.position import AttitudeTarget
 from vehicles_sim.models.quadrotor import QuadrotorParams, mix
 
 # PX4 leaves OFFBOARD (and refuses to enter it) without a setpoint this recent.
