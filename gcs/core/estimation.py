@@ -83,6 +83,8 @@ class BodyEstimator:
         quaternion_wxyz: tuple[float, float, float, float],
         *,
         tracking_valid: bool = True,
+        arrival_s: float | None = None,
+        seq: int | None = None,
     ) -> bool:
         """Fuse one sample; False when it was rejected (invalid, out of order, gated)."""
         if not tracking_valid or not all(map(math.isfinite, (*position_m, *quaternion_wxyz))):

@@ -180,12 +180,19 @@ class Station:
         quaternion_wxyz: tuple[float, float, float, float],
         *,
         tracking_valid: bool = True,
+        arrival_s: float | None = None,
+        seq: int | None = None,
     ) -> bool:
+        """One pose sample: ``t_exposure_s`` is the sender's stamp, ``arrival_s`` the time
+        it reached us on our own clock (None: the same as the exposure, as in the
+        in-process simulation, whose clock is the sender's), ``seq`` the frame number."""
         est = self.estimators.get(body)
         if est is None:
             self.mocap_unknown += 1
             return False
-        ok = est.update(t_exposure_s, position_m, quaternion_wxyz, tracking_valid=tracking_valid)
+        ok = est.update(
+            t_exposure_s, position_m, quaternion_wxyz, tracking_valid=tracking_valid, arrival_s=arrival_s, seq=seq
+        )
         if not ok:
             self.mocap_rejected += 1
         return ok

@@ -16,57 +16,12 @@ import threading
 import time
 
 from gcs.adapters.bus import Bus, zenoh_settings
-from gcs.core.control.trajectory import Path
 from gcs.core.frames import quat_from_euler
 from gcs.processes.runtime import FixedRateLoop, install_stop_signals, load_config_or_exit, ready
 from gcs.adapters.schemas import DriveCmd, Truth, UgvState
 from gcs.adapters.trace import Trace
-from vehicles_sim.models.bicycle import BODY_HEIGHT_M, Bicycle
-from vehicles_sim.params import bicycle_params
-
-
-class UgvNode:
-    """The UGV's command handling, apart from the loop so tests can drive it."""
-
-    def __init__(self, cfg, *, now_ns: int) -> None:
-        self.cfg = cfg
-        u = cfg.ugv
-        path = Path.from_waypoints(cfg.trajectory.waypoints_m, spacing_m=cfg.trajectory.spacing_m)
-        self.model = Bicycle(bicycle_params(cfg), x_m=u.start_m[0], y_m=u.start_m[1], yaw_rad=path.heading_at(0.0))
-        self.cmd: DriveCmd | None = None
-        self.rejected = 0
-        self.mode = "stopped"
-        self._last_t_ns = now_ns
-
-    def on_command(self, cmd: DriveCmd, now_ns: int) -> bool:
-        """Take a command unless it is older than the one held, or already expired."""
-        if self.cmd is not None and cmd.seq <= self.cmd.seq and cmd.t_ns <= self.cmd.t_ns:
-            self.rejected += 1
-            return False
-        if not (math.isfinite(cmd.speed_mps) and math.isfinite(cmd.steer_rad)):
-            self.rejected += 1
-            return False
-        if now_ns - cmd.t_ns > cmd.valid_for_ms * 1_000_000:
-            self.rejected += 1
-            return False
-        self.cmd = cmd
-        return True
-
-    def step(self, now_ns: int) -> None:
-        dt = (now_ns - self._last_t_ns) / 1e9
-        self._last_t_ns = now_ns
-        if dt <= 0.0:
-            return
-        c = self.cmd
-        if c is not None and now_ns - c.t_ns <= c.valid_for_ms * 1_000_000:
-            self.mode = "drive"
-            speed, steer = c.speed_mps, c.steer_rad
-        else:
-            # Deadman: no fresh command, brake to rest and keep the wheels where they are.
-            self.mode = "stopped"
-            speed, steer = 0.0, self.model.steer_rad
-        # Bicycle.step clips to the vehicle's speed and steering limits.
-        self.model.step(dt, speed_cmd_mps=speed, steer_cmd_rad=steer)
+from vehicles_sim.models.bicycle import BODY_HEIGHT_M
+from vehicles_sim.ugv import SimUgv
 
 
 def run(cfg, *, stop, duration_s: float | None = None) -> int:
@@ -80,7 +35,7 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
         pub_state = bus.publisher(keys.ugv_state(name), UgvState)
         pub_truth = bus.publisher(keys.truth(name), Truth)
         loop = FixedRateLoop(cfg.rates.ugv_hz)
-        node = UgvNode(cfg, now_ns=time.monotonic_ns())
+        node = SimUgv(cfg, now_ns=time.monotonic_ns())
         state_every = max(1, round(cfg.rates.ugv_hz / cfg.sim.ugv.state_hz))
         ready(f"ugv {name} up")
         t_end = None if duration_s is None else time.monotonic() + duration_s
