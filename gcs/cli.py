@@ -45,7 +45,7 @@ def add_gcs_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
-    from gcs.processes.simulate import simulate
+    from vehicles_sim.inprocess import simulate
 
     cfg = load_config(args.config)
     res = simulate(cfg, seed=args.seed, out_dir=args.out)
@@ -62,7 +62,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
 def cmd_gains(args: argparse.Namespace) -> int:
     from gcs.core.control.fuzzy import InfeasibleDesign, gains_document
-    from gcs.processes.simulate import design_for
+    from gcs.core.control.fuzzy import design_for
 
     cfg = load_config(args.config)
     try:

@@ -9,6 +9,8 @@ cross-field checks live in ``__post_init__`` of the struct that owns the fields.
 
 from __future__ import annotations
 
+import dataclasses
+
 import copy
 import pathlib
 import re
@@ -234,6 +236,18 @@ class Estimation(_S):
     gate_m: Pos
     """Innovations larger than this are outliers and dropped."""
     stale_after_s: Pos
+    """A body whose newest accepted sample ARRIVED longer ago than this is stale."""
+    max_clock_skew_s: NonNeg
+    """A pose stamped further than this after its own arrival is rejected (future)."""
+    max_latency_s: Pos
+    """A pose stamped further than this before its own arrival is rejected (late)."""
+    max_speed_mps: Pos
+    """Fastest any tracked body moves; a pose implying more is rejected, never adopted."""
+    reinit_samples: Annotated[int, msgspec.Meta(ge=2, le=100)]
+    """Consecutive mutually consistent poses needed to re-initialise a body's filter."""
+    reject_failsafe_count: Annotated[int, msgspec.Meta(ge=1, le=100_000)]
+    """This many implausible poses of a body within reject_window_s: failsafe."""
+    reject_window_s: Pos
 
 
 class Mocap(_S):
@@ -277,6 +291,9 @@ class Mavlink(_S):
     position: SET_POSITION_TARGET_LOCAL_NED for stock autopilots' own position loop."""
     vision_hz: Annotated[float, msgspec.Meta(ge=1, le=200)]
     """Rate of VISION_POSITION_ESTIMATE forwarded to each autopilot."""
+    vision_path: Literal["gcs", "direct"]
+    """gcs: the GCS forwards the poses it fuses; direct: the mocap source sends each UAV
+    its pose itself (a dead GCS then leaves the UAV with position)."""
 
 
 class Viewer(_S):
@@ -390,3 +407,26 @@ def save_config(cfg: Config, path: str | pathlib.Path) -> pathlib.Path:
     p = pathlib.Path(path)
     p.write_bytes(msgspec.toml.encode(config_to_dict(cfg)))
     return p
+
+
+def params_from(section: msgspec.Struct, cls, **changes):
+    """``cls`` (a component's parameter dataclass or NamedTuple) from the fields of the
+    same names in a config section: the config names its keys as the components name
+    their parameters, so the mapping is by name, not a hand-kept list. ``changes``
+    give what the section does not have (or override). A required parameter neither
+    in the section nor in ``changes`` is an error; one with a default (a physical
+    constant such as gravity) keeps it."""
+    if dataclasses.is_dataclass(cls):
+        names = [f.name for f in dataclasses.fields(cls)]
+        required = {
+            f.name for f in dataclasses.fields(cls)
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+        }
+    else:
+        names = list(cls._fields)
+        required = set(names) - set(cls._field_defaults)
+    values = {**{k: v for k, v in msgspec.structs.asdict(section).items() if k in names}, **changes}
+    missing = sorted(required - set(values))
+    if missing:
+        raise TypeError(f"{cls.__name__}: no config value for {', '.join(missing)}")
+    return cls(**values)

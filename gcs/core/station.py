@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from gcs.config import Config
+from gcs.config import Config, params_from
 from gcs.core.control.formation import FormationParams, FormationReference, formation_reference
 from gcs.core.control.position import AttitudeTarget, PositionPID, PositionPIDParams, PositionReference
 from gcs.core.control.pure_pursuit import PurePursuit, PurePursuitParams
@@ -102,66 +102,33 @@ class Station:
         )
         u = cfg.ugv
         self.ugv_name = u.name
+        # Config -> parameters by field name (gcs.config.params_from); only what the
+        # config names differently, or keeps in another section, is given here.
         self.pursuit = PurePursuit(
-            PurePursuitParams(
-                wheelbase_m=u.wheelbase_m,
-                lookahead_gain_s=u.pursuit.lookahead_gain_s,
-                lookahead_min_m=u.pursuit.lookahead_min_m,
-                lookahead_max_m=u.pursuit.lookahead_max_m,
-                steer_limit_rad=u.steer_limit_rad,
-            ),
+            params_from(u.pursuit, PurePursuitParams, wheelbase_m=u.wheelbase_m, steer_limit_rad=u.steer_limit_rad),
             self.path,
         )
         sp = u.speed
         self.speed_pi = SpeedPI(
-            SpeedPIParams(
-                kf=sp.kf,
-                kp=sp.kp,
-                ki=sp.ki,
+            params_from(
+                sp,
+                SpeedPIParams,
                 # Forward only: pure pursuit steers a car that drives forwards.
                 u_min_mps=0.0,
                 u_max_mps=u.speed_max_mps,
                 k_s_per_s=sp.along_track_gain_per_s,
-                along_track_max_mps=sp.along_track_max_mps,
             )
         )
-        e = cfg.estimation
-        eparams = EstimatorParams(
-            position_gain=e.position_gain,
-            velocity_gain=e.velocity_gain,
-            gate_m=e.gate_m,
-            stale_after_s=e.stale_after_s,
-        )
+        eparams = params_from(cfg.estimation, EstimatorParams)
         self.estimators: dict[str, BodyEstimator] = {u.name: BodyEstimator(eparams)}
-        pp = cfg.uav.position
-        pid_params = PositionPIDParams(
-            kp_xy_per_s2=pp.kp_xy_per_s2,
-            ki_xy_per_s3=pp.ki_xy_per_s3,
-            kd_xy_per_s=pp.kd_xy_per_s,
-            kp_z_per_s2=pp.kp_z_per_s2,
-            ki_z_per_s3=pp.ki_z_per_s3,
-            kd_z_per_s=pp.kd_z_per_s,
-            integral_limit_mps2=pp.integral_limit_mps2,
-            accel_max_xy_mps2=pp.accel_max_xy_mps2,
-            accel_max_z_mps2=pp.accel_max_z_mps2,
-            tilt_max_rad=pp.tilt_max_rad,
-            hover_thrust=pp.hover_thrust,
-        )
+        pid_params = params_from(cfg.uav.position, PositionPIDParams)
         self.followers: dict[str, _Follower] = {}
         for name, fparams in formation_params(cfg).items():
             self.estimators[name] = BodyEstimator(eparams)
             self.followers[name] = _Follower(name, fparams, PositionPID(pid_params))
-        m = cfg.mission
         self.mission = Mission(
-            MissionTiming(
-                hover_s=m.hover_s,
-                join_s=m.join_s,
-                settle_s=m.settle_s,
-                stop_hold_s=m.stop_hold_s,
-                timeout_s=m.timeout_s,
-                trajectory_s=self.profile.duration_s,
-            ),
-            auto_start=m.auto_start,
+            params_from(cfg.mission, MissionTiming, trajectory_s=self.profile.duration_s),
+            auto_start=cfg.mission.auto_start,
         )
         self.dt_s = 1.0 / cfg.rates.gcs_hz
         self._t_prev: float | None = None
@@ -276,6 +243,9 @@ class Station:
             e = ests[name]
             if not e.healthy:
                 self.mission.failsafe(t_s, "mocap_lost", f"{name}: no mocap for {e.age_s:.2f} s")
+                return
+            if self.estimators[name].suspicious(t_s):
+                self.mission.failsafe(t_s, "mocap_implausible", f"{name}: {self.estimators[name].counters}")
                 return
         if not connected:
             self.mission.failsafe(t_s, "uav_link_lost", "a UAV's heartbeat timed out")

@@ -74,7 +74,8 @@ def _pct(values, q: float) -> float:
 
 def bench_simulate(cfg: Config, *, runs: int) -> tuple[float, list[int]]:
     """Median real-time factor of ``tandem simulate`` and the GCS cycle times."""
-    from gcs.processes.simulate import design_for, simulate
+    from gcs.core.control.fuzzy import design_for
+    from vehicles_sim.inprocess import simulate
 
     design_for(cfg)  # the synthesis is a one-off, measured on its own
     factors = []

@@ -12,7 +12,7 @@ import pytest
 
 from gcs.config import load_config
 from gcs.core.metrics import PAPER_BOUNDS
-from gcs.processes.simulate import simulate
+from vehicles_sim.inprocess import simulate
 
 pytestmark = pytest.mark.timeout(300)
 

@@ -8,7 +8,7 @@ import pytest
 
 from gcs.config import load_config
 from gcs.core.metrics import PAPER_BOUNDS as PAPER
-from gcs.processes.simulate import simulate
+from vehicles_sim.inprocess import simulate
 
 
 def assert_within_paper(metrics, scale=1.0):

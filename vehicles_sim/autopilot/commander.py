@@ -52,14 +52,15 @@ from gcs.core.control.position import GRAVITY_MPS2, AttitudeTarget, PositionPID,
 from gcs.core.estimation import BodyEstimator, EstimatorParams
 from gcs.core.frames import euler_from_quat, quat_normalize, wrap_pi
 from vehicles_sim.autopilot import px4_params
-from vehicles_sim.autopilot.flight_controller import OFFBOARD_SETPOINT_TIMEOUT_S, FlightController
-from vehicles_sim.models.quadrotor import QuadrotorParams
+from vehicles_sim.models.quadrotor import QuadrotorParams, mix
 from vehicles_sim.autopilot.px4_params import Params
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 OptVec3 = tuple[float | None, float | None, float | None]
 
+OFFBOARD_SETPOINT_TIMEOUT_S = 0.5
+"""PX4 leaves OFFBOARD (and refuses to enter it or arm in it) without a setpoint this recent."""
 VISION_TIMEOUT_S = 0.5
 """A position estimate whose newest vision sample is older than this is invalid."""
 TAKEOFF_TRIGGER_M = 0.2
@@ -217,7 +218,9 @@ class Autopilot:
         t_s: float,
     ) -> None:
         self.params = params
-        self.fc = FlightController(airframe=airframe, attitude=attitude)
+        self.airframe = airframe
+        self.attitude = attitude
+        self.max_thrust_N = 4.0 * airframe.thrust_coeff_N_per_radps2 * airframe.motor_speed_max_radps**2
         self._pid_base = position
         self._pid = PositionPID(position)
         self._params_seen = -1
@@ -548,11 +551,23 @@ class Autopilot:
         if target is None:
             self.thrust = 0.0
             self.attitude_target = None
-            return self.fc.control(rpy_rad=rpy_rad, rates_radps=rates_radps, target=AttitudeTarget(
-                roll_rad=0.0, pitch_rad=0.0, yaw_rad=rpy_rad[2], thrust=0.0))
+            return self._fly(rpy_rad, rates_radps, AttitudeTarget(roll_rad=0.0, pitch_rad=0.0, yaw_rad=rpy_rad[2], thrust=0.0))
         self.attitude_target = target
         self.thrust = target.thrust
-        return self.fc.control(rpy_rad=rpy_rad, rates_radps=rates_radps, target=target)
+        return self._fly(rpy_rad, rates_radps, target)
+
+    def _fly(self, rpy_rad: Vec3, rates_radps: Vec3, target: AttitudeTarget) -> tuple[float, float, float, float]:
+        """The onboard attitude loop and mixer: the T-S fuzzy PDC law (eq. 13, gains from
+        eq. 20) tracks the target attitude; the collective thrust is the target's share
+        of the motors' maximum."""
+        tau = self.attitude.update(
+            rpy_rad, rates_radps, (target.roll_rad, target.pitch_rad, target.yaw_rad), target.yaw_rate_radps
+        )
+        thrust = min(max(target.thrust, 0.0), 1.0) * self.max_thrust_N
+        if thrust <= 0.0:
+            # Thrust zero means "motors at idle" (PX4): no torque authority wanted on the ground.
+            tau = (0.0, 0.0, 0.0)
+        return mix(self.airframe, thrust, tau)
 
     def _update_params(self) -> None:
         if self.params.changes == self._params_seen:

@@ -72,7 +72,6 @@ import time
 from collections import deque
 from dataclasses import dataclass
 
-import numpy as np
 
 # First: importing it sets MAVLINK20 before anything imports pymavlink.
 from vehicles_sim.nodes.mavlink_server import MavlinkServer, Peer, mavlink2  # noqa: I001
@@ -81,18 +80,11 @@ from gcs.core import frames
 from gcs.adapters.trace import Trace
 from gcs.adapters.bus import Bus, zenoh_settings
 from gcs.config import Config, Follower
-from gcs.core.control.fuzzy import FuzzyAttitudeController
-from gcs.core.control.position import PositionPIDParams
-from gcs.core.control.trajectory import Path
-from gcs.core.estimation import EstimatorParams
 from gcs.processes.runtime import install_stop_signals, load_config_or_exit, ready
 from gcs.adapters.schemas import Truth
 from vehicles_sim.autopilot import commander as ap_mod
-from vehicles_sim.autopilot.commander import AttitudeSetpoint, Autopilot, PositionSetpoint, Result
-from vehicles_sim.models.noise import BlockStream, normal_stream
-from vehicles_sim.models.quadrotor import Quadrotor
-from vehicles_sim.models.wind import WindModel
-from vehicles_sim.params import design_for, quadrotor_params, wind_params
+from vehicles_sim.autopilot.commander import AttitudeSetpoint, PositionSetpoint, Result
+from vehicles_sim.uav import SimUav, autopilot_params
 from vehicles_sim.autopilot.px4_params import MAV_PARAM_TYPE_INT32, SPECS, ParamError, Params, decode_wire, encode_wire
 
 m2 = mavlink2
@@ -140,7 +132,6 @@ _PEER_TIMEOUT_S = 10.0
 _MAX_CATCHUP_S = 0.25
 _PARAMS_PER_TICK = 8
 _RETRY_WINDOW_S = 3.0
-_BARO_NOISE_M = 0.02
 
 _SENSORS = (
     m2.MAV_SYS_STATUS_SENSOR_3D_GYRO
@@ -239,40 +230,17 @@ class UavNode:
         self.default_intervals_s = intervals
         self.key = bytes.fromhex(cfg.mavlink.signing_key_hex) if cfg.mavlink.signing_key_hex else None
 
-        r = cfg.rates
-        self.dt_s = 1.0 / r.physics_hz
-        self.n_att = round(r.physics_hz / r.attitude_hz)
-        plant = quadrotor_params(
-            cfg.uav.airframe, mass_scale=cfg.sim.plant_mass_scale, inertia_scale=cfg.sim.plant_inertia_scale
-        )
-        believed = quadrotor_params(cfg.uav.airframe)
-        path = Path.from_waypoints(cfg.trajectory.waypoints_m, spacing_m=cfg.trajectory.spacing_m)
-        self.quad = Quadrotor(plant, position_m=(f.start_m[0], f.start_m[1], 0.0), yaw_rad=path.heading_at(0.0))
-        ss = np.random.SeedSequence([cfg.sim.seed, f.sysid])
-        rng_wind, rng_imu = (np.random.default_rng(s) for s in ss.spawn(2))
-        self.wind = WindModel(wind_params(cfg), rng=rng_wind)
-        self.noise = normal_stream(rng_imu)
         try:
-            self.params = Params(
-                defaults={"MAV_SYS_ID": f.sysid, "MPC_THR_HOVER": round(believed.hover_thrust_fraction, 4)},
-                overrides=cfg.sim.uav.params,
-            )
+            params = autopilot_params(cfg, f)
         except ParamError as exc:
             raise NodeError(f"sim.uav.params: {exc}") from None
+        self.params = params
         self.mav_type = int(self.params["MAV_TYPE"])  # PX4: applies at start
-        pos = cfg.uav.position
-        est = cfg.estimation
         now = time.monotonic()
         self.boot_s = now
-        self.ap = Autopilot(
-            airframe=believed,
-            attitude=FuzzyAttitudeController(design_for(cfg)),
-            position=PositionPIDParams(**{k: getattr(pos, k) for k in pos.__struct_fields__}),
-            estimation=EstimatorParams(**{k: getattr(est, k) for k in est.__struct_fields__}),
-            params=self.params,
-            t_s=now,
-        )
-        self.motor_cmd = (0.0, 0.0, 0.0, 0.0)
+        self.sim = SimUav(cfg, name, t0_s=now, params=params)
+        self.quad, self.ap = self.sim.quad, self.sim.ap
+        self.dt_s, self.n_att = self.sim.dt_s, self.sim.n_att
         self._cache: dict[tuple, _Cached] = {}
         self._trace = Trace(name)
         self._counters = {
@@ -326,32 +294,30 @@ class UavNode:
         return 0
 
     def _loop(self, server: MavlinkServer, truth_pub, stop, duration_s: float | None) -> None:
-        dt, n_att = self.dt_s, self.n_att
+        sim = self.sim
+        dt, n_att = sim.dt_s, sim.n_att
         att_period = dt * n_att
-        t0 = time.monotonic()
-        k = 0
-        next_hb = t0
+        t0 = sim.t0_s
+        next_hb = time.monotonic()
         vision_period = 1.0 / self.cfg.mocap.rate_hz
-        next_vision = t0
-        imu_rate_sd = self.cfg.sim.imu_rate_noise_radps
-        imu_att_sd = self.cfg.sim.imu_attitude_noise_rad
-        quad, wind, ap, n = self.quad, self.wind, self.ap, self.noise.take
+        next_vision = next_hb
+        quad, ap = sim.quad, sim.ap
         cpu0, wall0 = time.process_time(), time.monotonic()
         cpu_mark, wall_mark = cpu0, wall0
-        t_end = None if duration_s is None else t0 + duration_s
+        t_end = None if duration_s is None else wall0 + duration_s
         fd = server.fileno()
         while not stop.is_set():
             now = time.monotonic()
             if t_end is not None and now >= t_end:
                 break
             due = int((now - t0) / dt) + 1  # every step whose time has come
-            if due - k > _MAX_CATCHUP_S / dt:
+            if due - sim.k > _MAX_CATCHUP_S / dt:
                 # A stall (suspended, swapped): do not replay it, restart the clock.
                 self._counters["lag_resets"] += 1
-                k = due - n_att
-            while k < due:
-                if k % n_att == 0:
-                    t_tick = t0 + k * dt
+                sim.skip_to(due - n_att)
+            while sim.k < due:
+                if sim.tick_due:
+                    t_tick = sim.t_s
                     if now - t_tick > att_period:
                         self._counters["overruns"] += 1
                     if self.vision_from_truth and t_tick >= next_vision:
@@ -359,22 +325,13 @@ class UavNode:
                         if next_vision < t_tick:
                             next_vision = t_tick + vision_period
                         ap.vision(t_tick, stamp_s=t_tick, position_m=quad.position_m, quaternion_wxyz=quad.quaternion_wxyz)
-                    roll, pitch, yaw = quad.rpy_rad()
-                    p, q, r = quad.rates_radps
-                    self.motor_cmd = ap.update(
-                        t_tick,
-                        rpy_rad=(roll + imu_att_sd * n(), pitch + imu_att_sd * n(), frames.wrap_pi(yaw + imu_att_sd * n())),
-                        rates_radps=(p + imu_rate_sd * n(), q + imu_rate_sd * n(), r + imu_rate_sd * n()),
-                        baro_alt_m=quad.position_m[2] + _BARO_NOISE_M * n(),
-                        ground_contact=quad.landed,
-                    )
+                sim.step()
+                if (sim.k - 1) % n_att == 0:
                     self._counters["attitude_ticks"] += 1
                     if self._pending_sp_rx is not None:
                         self._latency_s.append(time.monotonic() - self._pending_sp_rx)
                         self._pending_sp_rx = None
                     self._publish_truth(truth_pub, t_tick)
-                quad.step(dt, self.motor_cmd, wind.step(dt))
-                k += 1
             now = time.monotonic()
             if now >= next_hb:
                 next_hb += _HEARTBEAT_PERIOD_S
@@ -388,7 +345,7 @@ class UavNode:
             self._send_events()
             self._service_streams(now)
             # Sleep until the next attitude tick, waking for any datagram.
-            next_tick = t0 + ((k + n_att - 1) // n_att) * n_att * dt
+            next_tick = t0 + ((sim.k + n_att - 1) // n_att) * n_att * dt
             timeout = next_tick - time.monotonic()
             if timeout > 0.0:
                 readable, _, _ = select.select([fd], [], [], timeout)

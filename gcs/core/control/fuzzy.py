@@ -18,6 +18,7 @@ long a synthesis took). Rule indices are 0-based everywhere, including error mes
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
 import time
@@ -551,3 +552,22 @@ class FuzzyAttitudeController:
             u1 += w * (k6 * e0 + k7 * e1 + k8 * e2 + k9 * p + k10 * q + k11 * e5)
             u2 += w * (k12 * e0 + k13 * e1 + k14 * e2 + k15 * p + k16 * q + k17 * e5)
         return (u0, u1, u2)
+
+
+@functools.lru_cache(maxsize=8)
+def attitude_design(inertia_kgm2: tuple[float, float, float], att) -> FuzzyDesign:
+    """The LMI design for an airframe (cached: the same inputs give the same gains)."""
+    model = TSFuzzyModel.from_inertia(inertia_kgm2=inertia_kgm2, rate_bounds_radps=att.rate_bounds_radps)
+    return synthesize(
+        model,
+        theorem=att.theorem,
+        disk_q=att.disk_q,
+        disk_r=att.disk_r,
+        gain_bound=att.gain_bound,
+        margin=att.lmi_margin,
+    )
+
+
+def design_for(cfg) -> FuzzyDesign:
+    """The design of ``cfg``'s airframe and ``[uav.attitude]`` (a :class:`gcs.config.Config`)."""
+    return attitude_design(tuple(cfg.uav.airframe.inertia_kgm2), cfg.uav.attitude)
