@@ -2,8 +2,8 @@
 
 Each payload is a versioned msgspec struct, encoded as JSON with the encoding string
 ``application/json;tandem.<Type>.v1``. Decoding is strict: unknown fields, missing
-fields, wrong types and non-finite numbers (JSON has none; msgspec writes them as null,
-which then fails the float check) are rejected. A receiver drops and counts such a
+fields, wrong types, non-finite or absurd numbers and out-of-range stamps are rejected
+(bounds below). A receiver drops and counts such a
 payload and keeps running (see :class:`gcs.adapters.bus.Subscription`).
 
 Times are ``time.monotonic_ns()`` of the sending host (one clock for every process on
@@ -16,9 +16,17 @@ from typing import Annotated, ClassVar
 
 import msgspec
 
-Vec3 = tuple[float, float, float]
-Quat = tuple[float, float, float, float]
-NonNegInt = Annotated[int, msgspec.Meta(ge=0)]
+# Every number on the wire is bounded, so a decoded message is always usable arithmetic:
+# JSON has no NaN or inf (msgspec writes them as null, which fails the float check, and
+# rejects a literal beyond the double range), and these bounds reject the absurd rest.
+# Stamps and counters are non-negative int64 (time.monotonic_ns() fits for 292 years).
+Real = Annotated[float, msgspec.Meta(ge=-1.0e9, le=1.0e9)]
+"""A finite physical quantity (m, m/s, rad, ...): far beyond any vehicle's."""
+Vec3 = tuple[Real, Real, Real]
+Quat = tuple[Real, Real, Real, Real]
+NonNegInt = Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)]
+Label = Annotated[str, msgspec.Meta(max_length=64)]
+"""A body, vehicle or mode name: short, so a flood of huge strings costs nothing."""
 
 
 class _Msg(msgspec.Struct, frozen=True, forbid_unknown_fields=True, kw_only=True):
@@ -36,7 +44,7 @@ class MocapPose(_Msg):
     """Mid-exposure time of the frame (monotonic ns)."""
     seq: NonNegInt
     """Frame number of the mocap system."""
-    body: str
+    body: Label
     position_m: Vec3
     quaternion_wxyz: Quat
     tracking_valid: bool
@@ -47,9 +55,9 @@ class DriveCmd(_Msg):
 
     t_ns: NonNegInt
     seq: NonNegInt
-    speed_mps: float
+    speed_mps: Real
     """Commanded drive speed (the U_G of eq. 23)."""
-    steer_rad: float
+    steer_rad: Real
     """Front-wheel angle (the delta of eq. 22), positive turning left."""
     valid_for_ms: Annotated[int, msgspec.Meta(ge=1, le=10_000)]
     """The UGV brakes to rest when its newest command is older than this."""
@@ -60,14 +68,17 @@ class UgvState(_Msg):
 
     t_ns: NonNegInt
     seq: NonNegInt
-    speed_mps: float
+    speed_mps: Real
     """Measured (wheel encoder) speed."""
-    steer_rad: float
-    mode: str
+    steer_rad: Real
+    mode: Label
     """'drive' (following commands), 'stopped' (no fresh command: deadman)."""
     faults: list[str] = []
     commands_rejected: NonNegInt = 0
     """Malformed or out-of-date commands the UGV dropped so far."""
+    command_counts: dict[Label, NonNegInt] = {}
+    """The UGV's command counters by reason (rejected_future, rejected_stale,
+    rejected_order, rejected_nonfinite, clipped, malformed, ...)."""
 
 
 class Truth(_Msg):
@@ -78,7 +89,7 @@ class Truth(_Msg):
 
     t_ns: NonNegInt
     seq: NonNegInt
-    vehicle: str
+    vehicle: Label
     position_m: Vec3
     quaternion_wxyz: Quat
     velocity_mps: Vec3
@@ -91,11 +102,11 @@ class GcsStatus(_Msg):
 
     t_ns: NonNegInt
     seq: NonNegInt
-    phase: str
-    links: dict[str, str]
+    phase: Label
+    links: dict[Label, Label]
     """Per vehicle: 'ok', 'stale' or 'lost'."""
     errors: list[str] = []
-    cycle_p99_us: float = 0.0
+    cycle_p99_us: Annotated[float, msgspec.Meta(ge=0.0, le=1.0e9)] = 0.0
 
 
 SCHEMAS: tuple[type[_Msg], ...] = (MocapPose, DriveCmd, UgvState, Truth, GcsStatus)
@@ -110,7 +121,9 @@ def encode(msg: _Msg) -> bytes:
 
 
 def decode(payload: bytes | memoryview, schema: type[_Msg]):
-    """Decode strictly; raises ``msgspec.ValidationError`` / ``msgspec.DecodeError``."""
+    """Decode strictly: a valid ``schema`` instance (every number finite and bounded),
+    or ``msgspec.DecodeError`` (``msgspec.ValidationError`` is one) - never another
+    exception, whatever the bytes (tests/unit/test_schemas_props.py)."""
     return _DECODERS[schema].decode(payload)
 
 
