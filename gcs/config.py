@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 
 import copy
+import math
 import pathlib
 import re
 import tomllib
@@ -71,6 +72,10 @@ class Rates(_S):
                 raise ValueError(f"physics_hz must be a whole multiple of {name} (the simulation steps in whole physics steps)")
 
 
+# Consecutive waypoints closer than this are one point (the path's heading is undefined).
+_WAYPOINT_MIN_GAP_M = 1.0e-3
+
+
 class Trajectory(_S):
     waypoints_m: list[Vec2]
     speed_max_mps: Annotated[float, msgspec.Meta(gt=0, le=3)]
@@ -81,6 +86,16 @@ class Trajectory(_S):
     def __post_init__(self) -> None:
         if len(self.waypoints_m) < 2:
             raise ValueError("waypoints_m needs at least 2 points")
+        for i, (x, y) in enumerate(self.waypoints_m):
+            if not (math.isfinite(x) and math.isfinite(y)):
+                raise ValueError(f"waypoints_m[{i}] = {[x, y]} is not finite")
+        for i in range(1, len(self.waypoints_m)):
+            (x0, y0), (x1, y1) = self.waypoints_m[i - 1], self.waypoints_m[i]
+            if math.hypot(x1 - x0, y1 - y0) < _WAYPOINT_MIN_GAP_M:
+                raise ValueError(
+                    f"waypoints_m[{i}] = {[x1, y1]} repeats waypoints_m[{i - 1}] (closer than "
+                    f"{_WAYPOINT_MIN_GAP_M * 1e3:g} mm): the path has no direction there"
+                )
 
 
 class Pursuit(_S):
@@ -313,6 +328,10 @@ class SimUav(_S):
 
 class SimUgv(_S):
     state_hz: Annotated[float, msgspec.Meta(ge=1, le=500)]
+    max_clock_skew_s: NonNeg
+    """A DriveCmd stamped further than this after its arrival is rejected (future)."""
+    max_command_valid_ms: Annotated[int, msgspec.Meta(ge=20, le=10_000)]
+    """A command holds for min(its valid_for_ms, this) from its arrival, whatever it asks."""
 
 
 class Sim(_S):
@@ -355,6 +374,10 @@ def _split_validation_error(message: str) -> tuple[str, str]:
     field = re.search(r"(?:unknown|missing required) field `([^`]+)`", reason)
     if field:
         key = f"{key}.{field.group(1)}" if key else field.group(1)
+    # A cross-field check that blames one element says so first: "waypoints_m[3] ...".
+    elem = re.match(r"([a-z_][a-z0-9_]*\[\d+\]) ", reason)
+    if elem:
+        key = f"{key}.{elem.group(1)}" if key else elem.group(1)
     return key, reason
 
 

@@ -91,3 +91,38 @@ def test_cli_exits_2_with_one_message(tmp_path):
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1
     assert str(p) in lines[0] and "ugv.wheelbase_m" in lines[0]
+
+
+@pytest.mark.parametrize(
+    ("waypoints", "key", "reason"),
+    [
+        ("[[-2.0, -0.2], [-2.0, -0.2]]", "trajectory.waypoints_m[1]", "repeats waypoints_m[0]"),
+        ("[[-2.0, -0.2], [-1.0, 0.0], [0.0, 1.0], [0.0, 1.0]]", "trajectory.waypoints_m[3]", "repeats"),
+        ("[[-2.0, -0.2], [-1.0, 0.0], [-1.0, 0.0005]]", "trajectory.waypoints_m[2]", "closer than 1 mm"),
+        ("[[-2.0, -0.2], [nan, 0.0]]", "trajectory.waypoints_m[1]", "not finite"),
+        ("[[-2.0, -0.2], [1.0, 0.0], [inf, 0.0]]", "trajectory.waypoints_m[2]", "not finite"),
+        ("[[-2.0, -0.2], [1.0, -inf]]", "trajectory.waypoints_m[1]", "not finite"),
+        ("[[-2.0, -0.2]]", "trajectory", "at least 2 points"),
+    ],
+)
+def test_bad_waypoints_are_a_config_error_naming_the_point(tmp_path, waypoints, key, reason):
+    # These used to pass validation and crash the UGV child when it built its path.
+    old = "waypoints_m = [[-2.0, -0.2], [-1.3, -0.15], [-0.6, 0.25], [-0.1, 0.9], [0.5, 1.6]]"
+    p = _write(tmp_path, _replace(old, f"waypoints_m = {waypoints}"))
+    with pytest.raises(ConfigError) as ei:
+        load_config(p)
+    assert ei.value.path == str(p)
+    assert ei.value.key == key
+    assert reason in ei.value.reason
+
+
+def test_bad_waypoints_exit_2_from_a_node(tmp_path):
+    import subprocess
+    import sys
+
+    old = "waypoints_m = [[-2.0, -0.2], [-1.3, -0.15], [-0.6, 0.25], [-0.1, 0.9], [0.5, 1.6]]"
+    p = _write(tmp_path, _replace(old, "waypoints_m = [[-2.0, -0.2], [-2.0, -0.2]]"))
+    r = subprocess.run([sys.executable, "-m", "vehicles_sim", "ugv", "--config", str(p), "--duration", "0.1"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    assert "trajectory.waypoints_m[1]" in r.stderr and str(p) in r.stderr
