@@ -139,3 +139,96 @@ def test_mocap_publishes_poses_at_rate_with_latency(run_cfg, stack):
         assert p.position_m[0] == pytest.approx(cfg.ugv.start_m[0], abs=0.01)
         assert p.position_m[2] == pytest.approx(0.15, abs=0.01)
         assert math.isclose(sum(q * q for q in p.quaternion_wxyz), 1.0, rel_tol=1e-6)
+
+
+def _paced(period_s, duration_s):
+    """Yield tick numbers at a steady period (deadline-paced, so the rate holds)."""
+    t0 = time.monotonic()
+    k = 0
+    while True:
+        t_next = t0 + k * period_s
+        if t_next - t0 >= duration_s:
+            return
+        dt = t_next - time.monotonic()
+        if dt > 0:
+            time.sleep(dt)
+        yield k
+        k += 1
+
+
+def test_future_stamped_commands_are_rejected_and_the_stops_after_them_honoured(run_cfg, stack):
+    # The tester's attack: thirty DriveCmds stamped +1 h with seq 2^62 made the UGV
+    # reject the GCS's 451 stop commands and drive on after the GCS died.
+    cfg, path = run_cfg
+    name = cfg.ugv.name
+    with Bus(zenoh_settings(cfg, role="gcs"), deployment=cfg.deployment.name, node="test") as bus:
+        start_ugv(stack, cfg, path)
+        k = bus.keys
+        state = bus.subscribe(k.ugv_state(name), UgvState, depth=256)
+        alive = bus.watch_alive()
+        assert wait_for(lambda: name in alive.poll(), 10.0)
+        pub = bus.publisher(k.drive(name), DriveCmd, command=True)
+        seq = 0
+
+        def gcs_cmd(speed):
+            nonlocal seq
+            seq += 1
+            pub.put(DriveCmd(t_ns=time.monotonic_ns(), seq=seq, speed_mps=speed, steer_rad=0.0, valid_for_ms=200))
+
+        for _ in _paced(0.02, 1.5):
+            gcs_cmd(0.5)
+        assert [s for s in state.drain() if s.mode == "drive"][-1].speed_mps > 0.3
+        hour_ns = 3600 * 10**9
+        for i in range(30):
+            pub.put(DriveCmd(t_ns=time.monotonic_ns() + hour_ns, seq=2**62 + i, speed_mps=1.0, steer_rad=0.0,
+                             valid_for_ms=10_000))
+            time.sleep(0.002)
+        for _ in _paced(0.02, 2.0):  # the GCS stops the car, at its 50 Hz
+            gcs_cmd(0.0)
+        got = state.drain()
+        assert got[-1].mode == "drive"  # following the stops, not the deadman
+        assert got[-1].speed_mps == pytest.approx(0.0, abs=0.02)
+        counts = got[-1].command_counts
+        assert counts["rejected_future"] == 30
+        assert counts["rejected_order"] == 0  # not one stop was refused
+        t_dead = time.monotonic_ns()  # the GCS dies here
+        time.sleep(0.6)
+        after = state.drain()
+        stopped = [s for s in after if s.mode == "stopped"]
+        assert stopped and (stopped[0].t_ns - t_dead) / 1e6 < 200 + 60
+        assert after[-1].mode == "stopped" and abs(after[-1].speed_mps) < 0.01
+
+
+def test_a_1khz_flood_of_garbage_does_not_evict_valid_commands(run_cfg, stack):
+    # Random bytes at 1 kHz on the drive key used to evict the valid command from the
+    # UGV's one-sample queue and trip the deadman while the GCS was sending.
+    cfg, path = run_cfg
+    name = cfg.ugv.name
+    rng = np.random.default_rng(7)
+    with Bus(zenoh_settings(cfg, role="gcs"), deployment=cfg.deployment.name, node="test") as bus:
+        start_ugv(stack, cfg, path)
+        k = bus.keys
+        state = bus.subscribe(k.ugv_state(name), UgvState, depth=512)
+        alive = bus.watch_alive()
+        assert wait_for(lambda: name in alive.poll(), 10.0)
+        pub = bus.publisher(k.drive(name), DriveCmd, command=True)
+        raw = bus.session.declare_publisher(k.drive(name), express=True)
+        enc = zenoh.Encoding(DriveCmd.encoding())
+        seq = 0
+        sent_garbage = 0
+        for tick in _paced(0.001, 3.0):
+            if tick % 20 == 0:  # 50 Hz, like the GCS
+                seq += 1
+                pub.put(DriveCmd(t_ns=time.monotonic_ns(), seq=seq, speed_mps=0.5, steer_rad=0.0, valid_for_ms=200))
+            raw.put(rng.bytes(int(rng.integers(1, 200))), encoding=enc)
+            sent_garbage += 1
+        got = state.drain()
+        raw.undeclare()
+        # From the first state that drives to the end: never the deadman.
+        first = next((i for i, s in enumerate(got) if s.mode == "drive"), None)
+        assert first is not None, "the UGV never drove: the flood evicted every command"
+        modes = [s.mode for s in got[first:]]
+        assert len(modes) > 100 and all(m == "drive" for m in modes), modes.count("stopped")
+        assert got[-1].speed_mps > 0.3
+        assert got[-1].command_counts["malformed"] > 0.8 * sent_garbage
+        assert stack.children[0].alive()

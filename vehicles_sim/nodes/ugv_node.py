@@ -1,10 +1,11 @@
 """``python -m vehicles_sim ugv --config F``: the simulated QCar-like UGV as a process.
 
-It subscribes to its DriveCmd on Zenoh, applies the newest one to the bicycle model
-(eq. 1) in real time, brakes to rest (speed command 0, steering held) when that
-command is older than its own ``valid_for_ms`` — the deadman a real car's firmware
-has — and publishes its state and its truth. It holds a liveliness token for as long
-as it runs.
+It subscribes to its DriveCmd on Zenoh, applies every command that arrived since the
+last tick, in arrival order, to the bicycle model (eq. 1) in real time (each judged by
+:class:`vehicles_sim.ugv.SimUgv`: stamp against this car's clock, order, limits),
+brakes to rest (speed command 0, steering held) when the command it holds has expired —
+the deadman a real car's firmware has — and publishes its state (with its command
+counters) and its truth. It holds a liveliness token for as long as it runs.
 """
 
 from __future__ import annotations
@@ -23,14 +24,19 @@ from gcs.adapters.trace import Trace
 from vehicles_sim.models.bicycle import BODY_HEIGHT_M
 from vehicles_sim.ugv import SimUgv
 
+# Samples the drive subscription holds between two ticks: at ugv_hz = 100 a flood of
+# 6 kHz still leaves the newest valid command in the queue.
+_DRIVE_QUEUE_DEPTH = 64
+
 
 def run(cfg, *, stop, duration_s: float | None = None) -> int:
     name = cfg.ugv.name
     with Bus(zenoh_settings(cfg, role="ugv"), deployment=cfg.deployment.name, node=name) as bus:
         keys = bus.keys
-        # Notifying (callback-fed) only to learn each command's arrival time; the loop
-        # still takes the newest at its own rate.
-        sub = bus.subscribe_notify(keys.drive(name), DriveCmd, threading.Event(), depth=1)
+        # A queue deep enough that a flood (garbage or not) between two ticks cannot
+        # evict the valid newest command, as a one-sample ring did; every sample is
+        # drained and judged each tick. Notifying only to learn arrival times (trace).
+        sub = bus.subscribe_notify(keys.drive(name), DriveCmd, threading.Event(), depth=_DRIVE_QUEUE_DEPTH)
         trace = Trace(name)
         pub_state = bus.publisher(keys.ugv_state(name), UgvState)
         pub_truth = bus.publisher(keys.truth(name), Truth)
@@ -43,10 +49,13 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
         while not stop.is_set() and (t_end is None or time.monotonic() < t_end):
             loop.wait(stop)
             now = time.monotonic_ns()
-            cmd = sub.latest()
-            if cmd is not None:
-                trace("drive", cmd.seq, sub.last_arrival_ns)
+            # Arrival is taken as this tick (at most one period late): stricter on
+            # staleness, at most a period more lenient on a future stamp.
+            cmds = sub.drain()
+            for cmd in cmds:
                 node.on_command(cmd, now)
+            if cmds:
+                trace("drive", cmds[-1].seq, sub.last_arrival_ns)
             node.step(now)
             m = node.model
             seq += 1
@@ -71,6 +80,7 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
                         steer_rad=m.steer_rad,
                         mode=node.mode,
                         commands_rejected=node.rejected + sub.malformed,
+                        command_counts={**node.counters, "malformed": sub.malformed},
                     )
                 )
         trace.close()
