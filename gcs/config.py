@@ -21,6 +21,10 @@ from typing import Annotated, Any, Literal
 
 import msgspec
 
+# Pure helpers (no pymavlink): the MAVLink URL grammar and signing-key files.
+from gcs.adapters.links.keys import signing_key
+from gcs.adapters.links.url import parse_mavlink_url
+
 DEFAULT_CONFIG_PATH = pathlib.Path(__file__).resolve().parent.parent / "config" / "default.toml"
 
 Pos = Annotated[float, msgspec.Meta(gt=0)]
@@ -204,7 +208,8 @@ class Follower(_S):
     """MAVLink system id of this UAV's autopilot."""
     mavlink: Annotated[str, msgspec.Meta(pattern=r"^(udp|udpout|udpin|tcp|serial):.+$")]
     """Where the GCS reaches the autopilot, e.g. ``udp:127.0.0.1:14580`` (the simulated
-    autopilot listens there) or ``serial:/dev/ttyACM0:921600``."""
+    autopilot listens there) or ``serial:/dev/ttyACM0:921600``; the grammar is
+    :func:`gcs.adapters.links.url.parse_mavlink_url`'s."""
     mode: Literal["eq5", "offset"]
     """eq5: distance L from the leader along the leader->follower line (eq. 5);
     offset: a fixed offset in the leader's body frame."""
@@ -213,6 +218,12 @@ class Follower(_S):
     height_m: Annotated[float, msgspec.Meta(gt=0.2, le=10)]
     start_m: Vec2
     """Where the UAV stands before take-off (beside the UGV)."""
+
+    def __post_init__(self) -> None:
+        try:
+            parse_mavlink_url(self.mavlink)
+        except ValueError as exc:
+            raise ValueError(f"`mavlink`: {exc}") from None
 
 
 class Team(_S):
@@ -241,6 +252,28 @@ class Mission(_S):
     stop_hold_s: NonNeg
     """Hover after the UGV stops, before landing."""
     timeout_s: Pos
+    landing_timeout_s: Pos
+    """A landing not done after this is given up: each UAV is handed to its own
+    autopilot's landing and the mission ends aborted."""
+
+
+class Safety(_S):
+    """The envelope the GCS watches: leaving it aborts the mission into the safe state
+    (UGV at rest, every airborne UAV landed in place)."""
+
+    uav_max_error_m: Pos
+    """A UAV farther than this from its reference (hover, join, formation) is a breach."""
+    uav_max_altitude_m: Pos
+    ugv_max_path_error_m: Pos
+    """The UGV's distance from its planned path, in the cooperative phase."""
+    ugv_max_speed_mps: Pos
+    lab_min_m: Vec3
+    """The lab's volume (world ENU): a tracked body outside it is a breach."""
+    lab_max_m: Vec3
+
+    def __post_init__(self) -> None:
+        if any(lo >= hi for lo, hi in zip(self.lab_min_m, self.lab_max_m)):
+            raise ValueError("lab_min_m must be below lab_max_m on every axis")
 
 
 class Estimation(_S):
@@ -297,7 +330,10 @@ class Mavlink(_S):
     gcs_sysid: Annotated[int, msgspec.Meta(ge=1, le=255)]
     gcs_compid: Annotated[int, msgspec.Meta(ge=1, le=255)]
     signing_key_hex: Annotated[str, msgspec.Meta(pattern=r"^([0-9a-fA-F]{64})?$")]
-    """32-byte MAVLink 2 signing key as hex; empty: unsigned."""
+    """32-byte MAVLink 2 signing key as hex; empty: unsigned (unless signing_key_file)."""
+    signing_key_file: str
+    """A file holding the key (64 hex digits, or 32 raw bytes); a relative path is taken
+    from the current working directory. Empty: none. Exclusive with signing_key_hex."""
     heartbeat_timeout_s: Pos
     command_timeout_s: Pos
     command_retries: Annotated[int, msgspec.Meta(ge=0, le=10)]
@@ -309,6 +345,15 @@ class Mavlink(_S):
     vision_path: Literal["gcs", "direct"]
     """gcs: the GCS forwards the poses it fuses; direct: the mocap source sends each UAV
     its pose itself (a dead GCS then leaves the UAV with position)."""
+
+    def __post_init__(self) -> None:
+        if self.signing_key_hex and self.signing_key_file:
+            raise ValueError("`signing_key_file`: set signing_key_hex or signing_key_file, not both")
+        if self.signing_key_file:
+            try:
+                signing_key("", self.signing_key_file)
+            except ValueError as exc:
+                raise ValueError(f"`signing_key_file`: {exc}") from None
 
 
 class Viewer(_S):
@@ -353,6 +398,7 @@ class Config(_S):
     uav: Uav
     team: Team
     mission: Mission
+    safety: Safety
     estimation: Estimation
     mocap: Mocap
     wind: Wind
@@ -378,6 +424,10 @@ def _split_validation_error(message: str) -> tuple[str, str]:
     elem = re.match(r"([a-z_][a-z0-9_]*\[\d+\]) ", reason)
     if elem:
         key = f"{key}.{elem.group(1)}" if key else elem.group(1)
+    # A check of one field of the struct names it first: "`mavlink`: reason".
+    own = re.match(r"`([a-z_][a-z0-9_]*)`: (.*)$", reason, re.S)
+    if own:
+        key, reason = (f"{key}.{own.group(1)}" if key else own.group(1)), own.group(2)
     return key, reason
 
 

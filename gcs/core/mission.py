@@ -6,7 +6,9 @@ hover -> join (blend into the formation reference) -> cooperative (the UGV drive
 trajectory, the UAVs follow) -> stop (UGV halted, UAVs hold) -> landing -> done.
 
 Failures go to ``aborted`` through a failsafe: the UGV stops, airborne UAVs land where
-they are. The phase logic is pure: it reads a :class:`MissionInputs` and the clock,
+they are. A shutdown (Ctrl-C, ``--duration``, the viewer's Stop) takes the same way
+down: landing, then ``aborted``. ``completed`` means the scenario reached ``done`` with
+no failsafe and no shutdown. The phase logic is pure: it reads a :class:`MissionInputs` and the clock,
 and says what phase it is in; the station acts on the phase.
 """
 
@@ -43,6 +45,7 @@ class MissionTiming:
     timeout_s: float
     trajectory_s: float
     """Duration of the UGV's speed profile."""
+    landing_timeout_s: float = 20.0
     arming_timeout_s: float = 10.0
     takeoff_timeout_s: float = 20.0
 
@@ -54,9 +57,13 @@ class MissionInputs(NamedTuple):
     uavs_armed: bool
     uavs_offboard: bool
     uavs_landed: bool
+    """Every UAV still connected is on the ground (a UAV that is gone counts as down:
+    nothing the GCS does reaches it, and the others must still land)."""
     uavs_at_height: bool
     ugv_stopped: bool
     takeoff_ramp_done: bool
+    any_armed: bool | None = None
+    """Some connected UAV is armed (None: read ``uavs_armed``); landing ends when none is."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,6 +87,7 @@ class Mission:
         self._stop_requested = False
         self._land_requested = False
         self._start_requested = auto_start
+        self.shutdown_reason: str | None = None
 
     # --- operator requests (viewer buttons, CLI) --------------------------------
 
@@ -97,6 +105,22 @@ class Mission:
         accepted = self.phase in (Phase.HOVER, Phase.JOIN, Phase.COOPERATIVE)
         self._stop_requested = accepted
         self._events.append(Event(t_s, "request", {"what": "stop", "reason": reason, "accepted": accepted}))
+
+    def request_shutdown(self, t_s: float, reason: str) -> None:
+        """End the run safely now: airborne UAVs land in place and the UGV stops; on the
+        ground, the run ends. The mission then ends ``aborted``, not completed."""
+        if self.shutdown_reason is not None or self.phase in (Phase.DONE, Phase.ABORTED):
+            return
+        self.shutdown_reason = reason
+        self._events.append(Event(t_s, "shutdown", {"reason": reason, "phase": str(self.phase)}))
+        if self.phase == Phase.LANDING:
+            return
+        self._enter(t_s, Phase.LANDING if self.phase in AIRBORNE else Phase.ABORTED, reason=reason)
+
+    @property
+    def completed(self) -> bool:
+        """The scenario ended in its final phase with no failsafe and no shutdown."""
+        return self.phase == Phase.DONE and not self.failsafes and self.shutdown_reason is None
 
     def failsafe(self, t_s: float, kind: str, detail: str) -> None:
         """Abort the mission: the UGV stops, airborne UAVs land in place."""
@@ -135,7 +159,7 @@ class Mission:
         # (vehicles coming up, the operator's Start) is not flying.
         if ph == Phase.PREFLIGHT:
             self._t0 = t_s
-        if ph not in (Phase.DONE, Phase.ABORTED) and t_s - self._t0 > tm.timeout_s:
+        if ph not in (Phase.DONE, Phase.ABORTED, Phase.LANDING) and t_s - self._t0 > tm.timeout_s:
             self.failsafe(t_s, "mission_timeout", f"mission exceeded {tm.timeout_s:.0f} s")
             return self.phase
         if self._land_requested and ph in AIRBORNE and ph != Phase.LANDING:
@@ -171,6 +195,13 @@ class Mission:
             if in_phase >= tm.stop_hold_s:
                 self._enter(t_s, Phase.LANDING)
         elif ph == Phase.LANDING:
-            if inp.uavs_landed and not inp.uavs_armed:
-                self._enter(t_s, Phase.ABORTED if self.failsafes else Phase.DONE)
+            ended = self.failsafes or self.shutdown_reason is not None
+            armed = inp.uavs_armed if inp.any_armed is None else inp.any_armed
+            if inp.uavs_landed and not armed:
+                self._enter(t_s, Phase.ABORTED if ended else Phase.DONE)
+            elif in_phase > tm.landing_timeout_s:
+                # The UAVs' own autopilots were asked to land (station requests); the
+                # GCS stops waiting for them rather than sit in LANDING for ever.
+                self.failsafe(t_s, "landing_timeout", f"not landed after {tm.landing_timeout_s:.0f} s")
+                self._enter(t_s, Phase.ABORTED, reason="landing_timeout")
         return self.phase

@@ -21,7 +21,7 @@ from gcs.core.control.speed import SpeedPI, SpeedPIParams, along_track_speed
 from gcs.core.control.trajectory import Path, SpeedProfile
 from gcs.core.estimation import BodyEstimate, BodyEstimator, EstimatorParams
 from gcs.core.frames import wrap_pi
-from gcs.core.interfaces import DriveCommand, Request, UavStatus, UgvStatus
+from gcs.core.interfaces import Action, DriveCommand, Request, UavStatus, UgvStatus
 from gcs.core.mission import AIRBORNE, Event, Mission, MissionInputs, MissionTiming, Phase
 
 # A request is re-sent at this period until the vehicle reports it done (as QGC does).
@@ -134,6 +134,7 @@ class Station:
         self._t_prev: float | None = None
         self._coop_t0: float | None = None
         self._last_steer = 0.0
+        self._ugv_lateral_m = 0.0
         self.mocap_rejected = 0
         self.mocap_unknown = 0
 
@@ -182,20 +183,22 @@ class Station:
 
         statuses = [uavs.get(n) for n in self.followers]
         connected = all(s is not None and s.connected for s in statuses)
+        live = [s for s in statuses if s is not None and s.connected]
         inputs = MissionInputs(
             bodies_tracked=all(e.healthy for e in ests.values()),
             uavs_connected=connected,
             ugv_alive=ugv.alive,
-            uavs_armed=connected and all(s.armed for s in statuses),  # type: ignore[union-attr]
-            uavs_offboard=connected and all(s.offboard for s in statuses),  # type: ignore[union-attr]
-            uavs_landed=connected and all(s.landed for s in statuses),  # type: ignore[union-attr]
+            uavs_armed=connected and all(s.armed for s in live),
+            uavs_offboard=connected and all(s.offboard for s in live),
+            uavs_landed=all(s.landed for s in live),
             uavs_at_height=all(
                 abs(ests[n].position_m[2] - f.formation.height_m) < _AT_HEIGHT_TOL_M for n, f in self.followers.items()
             ),
             ugv_stopped=abs(ugv_speed) < _UGV_STOPPED_MPS,
             takeoff_ramp_done=all(self._takeoff_done(t_s, f) for f in self.followers.values()),
+            any_armed=any(s.armed for s in live),
         )
-        self._failsafe_checks(t_s, ests, ugv, connected)
+        self._failsafe_checks(t_s, ests, ugv, uavs, ugv_speed)
         phase = self.mission.update(t_s, inputs)
         if phase != phase_before:
             self._on_enter(t_s, phase, ests, leader)
@@ -230,27 +233,61 @@ class Station:
 
     # --- internals ---------------------------------------------------------------
 
-    def _failsafe_checks(self, t_s: float, ests: dict[str, BodyEstimate], ugv: UgvStatus, connected: bool) -> None:
+    def _failsafe_checks(
+        self, t_s: float, ests: dict[str, BodyEstimate], ugv: UgvStatus, uavs: dict[str, UavStatus], ugv_speed: float
+    ) -> None:
+        """What the GCS watches of what it flies; each finding aborts into the safe state
+        (the mission records every kind once, and lands only once)."""
         ph = self.mission.phase
         if ph in (Phase.PREFLIGHT, Phase.DONE, Phase.ABORTED):
             return
+        fs = self.mission.failsafe
+        ugv_phase = ph in (Phase.JOIN, Phase.COOPERATIVE, Phase.STOP)
         # Only a body the current phase flies on counts: the UGV's pose matters while the
         # formation follows it, a UAV's while it is (or may be) in the air.
         watched = [n for n in self.followers] if ph in AIRBORNE else []
-        if ph in (Phase.JOIN, Phase.COOPERATIVE, Phase.STOP):
+        if ugv_phase:
             watched.append(self.ugv_name)
         for name in watched:
             e = ests[name]
             if not e.healthy:
-                self.mission.failsafe(t_s, "mocap_lost", f"{name}: no mocap for {e.age_s:.2f} s")
-                return
+                fs(t_s, "mocap_lost", f"{name}: no mocap for {e.age_s:.2f} s")
             if self.estimators[name].suspicious(t_s):
-                self.mission.failsafe(t_s, "mocap_implausible", f"{name}: {self.estimators[name].counters}")
-                return
-        if not connected:
-            self.mission.failsafe(t_s, "uav_link_lost", "a UAV's heartbeat timed out")
-        elif not ugv.alive and ph in (Phase.JOIN, Phase.COOPERATIVE, Phase.STOP):
-            self.mission.failsafe(t_s, "ugv_lost", f"{self.ugv_name} liveliness lost")
+                fs(t_s, "mocap_implausible", f"{name}: {self.estimators[name].counters}")
+        for name in self.followers:
+            st = uavs.get(name)
+            if st is None or not st.connected:
+                fs(t_s, "uav_link_lost", f"{name}: heartbeat timed out")
+        if not ugv.alive and ugv_phase:
+            fs(t_s, "ugv_lost", f"{self.ugv_name} liveliness lost")
+        sf = self.cfg.safety
+        lo, hi = sf.lab_min_m, sf.lab_max_m
+        for name, e in ests.items():
+            if e.healthy and not all(lo[i] <= e.position_m[i] <= hi[i] for i in range(3)):
+                fs(t_s, "lab_bounds", f"{name} at {tuple(round(v, 2) for v in e.position_m)} is outside the lab")
+        if ph in (Phase.HOVER, Phase.JOIN, Phase.COOPERATIVE, Phase.STOP):
+            # In flight under the GCS: armed, in the mode it asked for, near the reference.
+            for name, f in self.followers.items():
+                st = uavs.get(name)
+                if st is not None and st.connected:
+                    if not st.armed:
+                        fs(t_s, "uav_disarmed", f"{name} disarmed in flight")
+                    elif not st.offboard:
+                        fs(t_s, "uav_mode", f"{name} left offboard (mode {st.mode or '?'}) without the GCS asking")
+                e, ref = ests[name], f.view.reference
+                if e.healthy and ref is not None:
+                    d = math.dist(e.position_m, ref.position_m)
+                    if d > sf.uav_max_error_m:
+                        fs(t_s, "uav_envelope", f"{name} {d:.2f} m from its reference")
+        for name in self.followers:
+            e = ests[name]
+            if e.healthy and e.position_m[2] > sf.uav_max_altitude_m:
+                fs(t_s, "uav_envelope", f"{name} at {e.position_m[2]:.2f} m, above {sf.uav_max_altitude_m:g} m")
+        if ph == Phase.COOPERATIVE:
+            if abs(ugv_speed) > sf.ugv_max_speed_mps:
+                fs(t_s, "ugv_envelope", f"{self.ugv_name} at {ugv_speed:.2f} m/s")
+            if abs(self._ugv_lateral_m) > sf.ugv_max_path_error_m:
+                fs(t_s, "ugv_envelope", f"{self.ugv_name} {self._ugv_lateral_m:.2f} m off its path")
 
     def _takeoff_done(self, t_s: float, f: _Follower) -> bool:
         if self.mission.phase != Phase.TAKEOFF:
@@ -299,6 +336,8 @@ class Station:
             )
             speed_cmd = self.speed_pi.update(self.dt_s, v_desired_mps=v_d, v_measured_mps=speed_mps)
         self._last_steer = pc.steer_rad
+        if pc.valid:
+            self._ugv_lateral_m = pc.lateral_m
         return DriveCommand(speed_cmd, pc.steer_rad), ref.s_m, (pc.target_x_m, pc.target_y_m)
 
     def _leader_accel(self, t_s: float) -> tuple[float, float]:
@@ -408,14 +447,22 @@ class Station:
         want: list[str] = []
         if phase == Phase.ARMING and t_s - self.mission.phase_start_s >= _PRESTREAM_S:
             if not st.offboard:
-                want.append("offboard")
+                want.append(Action.OFFBOARD)
             elif not st.armed:
-                want.append("arm")
+                want.append(Action.ARM)
         elif phase in (Phase.DONE, Phase.ABORTED) or (phase == Phase.LANDING and st.landed):
-            if st.armed:
-                want.append("disarm")
-        elif phase in AIRBORNE and not self.estimators[f.name].estimate(t_s).healthy and not st.landed:
-            want.append("land")
+            # Disarm only on the ground; one still in the air (a landing given up) is
+            # handed to its autopilot's own landing, never dropped.
+            if st.armed and st.landed:
+                want.append(Action.DISARM)
+            elif st.armed:
+                want.append(Action.LAND)
+        elif phase in AIRBORNE and not st.landed and (
+            not self.estimators[f.name].estimate(t_s).healthy or (phase == Phase.LANDING and not st.offboard)
+        ):
+            # No pose, or out of the GCS's hands (a mode it did not ask for): the
+            # autopilot's own landing, which flies on its own estimate.
+            want.append(Action.LAND)
         out = []
         for action in want:
             last = f.last_request.get(action, -math.inf)

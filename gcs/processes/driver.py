@@ -221,7 +221,8 @@ class StationDriver:
 
     @property
     def completed(self) -> bool:
-        return self.out is not None and self.out.phase == Phase.DONE
+        """The scenario ended in its final phase with no failsafe and no shutdown."""
+        return self.station.mission.completed
 
     def finish(self, *, sim_time_s: float, wall_time_s: float, extra: dict | None = None) -> dict:
         """The metrics document; with a recorder, also metrics.json and report.png."""

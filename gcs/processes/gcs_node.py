@@ -23,12 +23,13 @@ from dataclasses import dataclass, field
 from gcs.adapters.bus import Bus, zenoh_settings
 from gcs.config import Config
 from gcs.adapters.links.mavlink import MavlinkLink
-from gcs.core.metrics import MetricsAccumulator, metrics_document
 from gcs.core.mission import Phase
 from gcs.adapters.recorder import RunRecorder, default_run_dir
 from gcs.processes.runtime import CycleStats, FixedRateLoop, install_stop_signals, load_config_or_exit, ready
-from gcs.adapters.schemas import DriveCmd, GcsStatus, MocapPose, Truth, UgvState
-from gcs.core.station import Station, StationOutput, UgvStatus, formation_params
+from gcs.adapters.schemas import GcsStatus, MocapPose
+from gcs.adapters.zenoh_links import ZenohTruth, ZenohUgvLink
+from gcs.processes.driver import PoseSample, StationDriver
+from gcs.core.station import Station, StationOutput
 from gcs.adapters.trace import Trace
 
 log = logging.getLogger("tandem.gcs")
@@ -64,6 +65,9 @@ class FrameGate:
         self.partial_wait_ns = partial_wait_ns
         self.watchdog_ns = watchdog_ns
         self._buf: list[MocapPose] = []
+        self._arrivals: list[int] = []
+        self.arrivals: list[int] = []
+        """Arrival times (our clock) of the poses the last :meth:`take` returned."""
         self._seq: int | None = None
         self._seen: set[str] = set()
         self._first_ns = 0
@@ -73,6 +77,7 @@ class FrameGate:
 
     def offer(self, pose: MocapPose, arrival_ns: int) -> None:
         self._buf.append(pose)
+        self._arrivals.append(arrival_ns)
         # A newer frame starts a new gate; a big step back is the mocap system restarting.
         if self._seq is None or pose.seq > self._seq or pose.seq < self._seq - 1000:
             self._seq, self._seen, self._first_ns = pose.seq, set(), arrival_ns
@@ -98,25 +103,31 @@ class FrameGate:
 
     def take(self, now_ns: int) -> list[MocapPose]:
         out, self._buf = self._buf, []
+        self.arrivals, self._arrivals = self._arrivals, []
         self._seen = set()
         self._last_cycle_ns = now_ns
         return out
 
 
 class Gcs:
-    """The GCS's wiring, one object per run; :meth:`run` is the loop."""
+    """The GCS's wiring, one object per run; :meth:`run` is the loop: the station driver
+    (:class:`~gcs.processes.driver.StationDriver`) on the wall clock, over Zenoh and
+    MAVLink, clocked by mocap frames (or a timer).
+
+    Every way the loop can end is a landing: a stop signal, ``--duration``, the
+    viewer's Stop or a failsafe puts the mission into its shutdown (UGV halted, every
+    airborne UAV landed in place), and the loop ends once the mission is over (done or
+    aborted) or, at the latest, after the landing's timeout. Only a second signal
+    (:attr:`StopRequest.force`) ends it at once, and even then each UAV is handed to its
+    autopilot's own landing and the UGV commanded to rest on the way out.
+    """
 
     def __init__(self, cfg: Config, *, out_dir: pathlib.Path, viewer: bool = False) -> None:
         self.cfg = cfg
         self.out_dir = out_dir
         self.viewer_enabled = viewer
         self.station = Station(cfg)
-        self.acc = MetricsAccumulator(self.station.path, formation_params(cfg), source="truth")
-        self._truth: dict[str, Truth] = {}
-        self._vision_period_ns = int(1e9 / cfg.mavlink.vision_hz)
-        self._state_max_age_ns = int(3e9 / cfg.sim.ugv.state_hz) if cfg.sim.ugv.state_hz > 0 else 200_000_000
-        self._last_vision_ns: dict[str, int] = {f.name: 0 for f in cfg.team.followers}
-        self._drive_seq = 0
+        self.driver: StationDriver | None = None
         self._status_seq = 0
         self.viewer = None
         # Raw mocap samples and their arrival times per body, for the viewer's health panel.
@@ -128,18 +139,25 @@ class Gcs:
         self._stats_t = -math.inf
         self._loop_stats: dict = {"cycle_us": {"p99": 0.0}, "jitter_us": {"p99": 0.0}}
         self._summary_t = -math.inf
+        self.stop_reason: str | None = None
+
+    @property
+    def acc(self):
+        return self.driver.acc if self.driver is not None else None
 
     def run(self, *, stop: threading.Event, duration_s: float | None = None) -> GcsResult:
         cfg = self.cfg
         key = bytes.fromhex(cfg.mavlink.signing_key_hex) if cfg.mavlink.signing_key_hex else None
+        force = getattr(stop, "force", None) or threading.Event()
         links: dict[str, MavlinkLink] = {}
         rec = RunRecorder(self.out_dir)
         wall0 = time.monotonic()
         loop = FixedRateLoop(cfg.rates.gcs_hz) if cfg.rates.gcs_trigger == "timer" else CycleStats()
         trace = Trace("gcs")
-        completed = False
         t_end_phase: float | None = None
-        sim_t0: float | None = None
+        t_shutdown: float | None = None
+        t = time.monotonic()
+        driver: StationDriver | None = None
         try:
             with Bus(zenoh_settings(cfg, role="gcs"), deployment=cfg.deployment.name, node="gcs") as bus:
                 k = bus.keys
@@ -155,10 +173,7 @@ class Gcs:
                     partial_wait_ns=_PARTIAL_FRAME_WAIT_NS,
                     watchdog_ns=int(1.5e9 / cfg.rates.gcs_hz),
                 )
-                truth = bus.subscribe(k.truth_all(), Truth, depth=64)
-                ugv_state = bus.subscribe(k.ugv_state(ugv), UgvState, depth=1)
-                alive = bus.watch_alive()
-                drive_pub = bus.publisher(k.drive(ugv), DriveCmd, command=True)
+                ugv_link = ZenohUgvLink(bus, cfg)
                 status_pub = bus.publisher(k.gcs_status(), GcsStatus)
                 for f in cfg.team.followers:
                     link = MavlinkLink(
@@ -173,15 +188,21 @@ class Gcs:
                         name=f.name,
                     )
                     links[f.name] = link.__enter__()
+                self.driver = driver = StationDriver(
+                    cfg, uavs=links, ugv=ugv_link, truth=ZenohTruth(bus), recorder=rec, station=self.station
+                )
                 if self.viewer_enabled:
                     self._start_viewer(rec)
                 ready(f"gcs up: {len(links)} UAV link(s), run folder {self.out_dir}")
                 rec.event(time.monotonic(), "start", {"followers": list(links), "ugv": ugv})
-                last_state: UgvState | None = None
+                mission = self.station.mission
                 # Decimated by time: mocap-triggered cycles run at the mocap rate, not gcs_hz.
                 status_period_ns, last_status_ns = int(1e9 / _STATUS_HZ), 0
                 viewer_period_ns, last_frame_ns = int(1e9 / 33.0), 0
-                while not stop.is_set():
+                # The landing's own timeout, and a margin for the last acks.
+                shutdown_limit_s = cfg.mission.landing_timeout_s + 5.0
+                waiting_said = False
+                while not force.is_set():
                     if cfg.rates.gcs_trigger == "mocap":
                         # Cycle the moment a whole frame is in (latency), or on the
                         # watchdog when frames stop (the failsafes must still run).
@@ -191,97 +212,97 @@ class Gcs:
                                 for p in sub.drain():
                                     gate.offer(p, sub.last_arrival_ns)
                             trigger_ns = gate.due(now_ns)
-                            if trigger_ns is not None or stop.is_set():
+                            if trigger_ns is not None or force.is_set():
                                 break
                             wake.wait(gate.timeout_s(now_ns))
                             wake.clear()
                         samples = gate.take(now_ns)
+                        arrival = {id(p): a for p, a in zip(samples, gate.arrivals)}
                     else:
-                        trigger_ns = loop.wait(stop)
-                        samples = [p for sub in poses.values() for p in sub.drain()]
+                        trigger_ns = loop.wait(force)
+                        samples = []
+                        arrival = {}
+                        for sub in poses.values():
+                            got = sub.drain()
+                            samples.extend(got)
+                            for p in got:
+                                arrival[id(p)] = sub.last_arrival_ns
                     loop.begin(trigger_ns)
                     now_ns = time.monotonic_ns()
                     t = now_ns / 1e9
-                    # --- inputs
-                    vision: list[MocapPose] = []
-                    for p in samples:
-                        body = p.body
-                        if body not in poses:
-                            continue
-                        self._raw[body] = p
-                        self._rate[body].append(now_ns)
-                        ok = self.station.on_mocap(
-                            body, p.t_ns / 1e9, p.position_m, p.quaternion_wxyz, tracking_valid=p.tracking_valid
-                        )
-                        if ok and body in links and p.t_ns - self._last_vision_ns[body] >= self._vision_period_ns:
-                            # Advance by the period (resync after a gap) so the rate sent is
-                            # vision_hz, not the mocap rate divided by a whole number.
-                            last = self._last_vision_ns[body] + self._vision_period_ns
-                            self._last_vision_ns[body] = last if p.t_ns - last < self._vision_period_ns else p.t_ns
-                            vision.append(p)
-                    st = ugv_state.latest()
-                    if st is not None:
-                        last_state = st
-                    ugv_alive = ugv in alive.poll()
-                    # A state report that stopped coming must not freeze the speed loop's
-                    # measurement: past a few periods, fall back to mocap's speed.
-                    fresh = last_state is not None and now_ns - last_state.t_ns <= self._state_max_age_ns
-                    speed = last_state.speed_mps if fresh and ugv_alive else math.nan
-                    uav_status = {n: l.uav_status() for n, l in links.items()}
+                    # --- stop requests: each one a safe shutdown, never an exit in the air
+                    if self.stop_reason is None:
+                        if stop.is_set():
+                            self.stop_reason = "stop signal"
+                        elif duration_s is not None and time.monotonic() - wall0 >= duration_s:
+                            self.stop_reason = f"--duration {duration_s:g} s reached"
+                        if self.stop_reason is not None:
+                            t_shutdown = t
+                            mission.request_shutdown(t, self.stop_reason)
+                            print(f"gcs: {self.stop_reason}: landing, then exiting (again to force)", flush=True)
                     # --- the cycle
-                    out = self.station.step(t, uavs=uav_status, ugv=UgvStatus(alive=ugv_alive, speed_mps=speed))
-                    self._act(out, links, drive_pub, now_ns)
+                    pose_samples = []
+                    for p in samples:
+                        if p.body not in poses:
+                            continue
+                        a = arrival.get(id(p), now_ns)
+                        self._raw[p.body] = p
+                        self._rate[p.body].append(a)
+                        pose_samples.append(PoseSample(p.body, p.t_ns, p.seq, p.position_m, p.quaternion_wxyz,
+                                                       p.tracking_valid, a))
+                    out = driver.cycle(t, pose_samples)
                     if trace.enabled:
-                        trace("cycle", max((p.seq for p in samples), default=-1), self._drive_seq,
+                        trace("cycle", max((p.seq for p in samples), default=-1), ugv_link.seq,
                               time.monotonic_ns(), *(links[f.name].last_setpoint_seq for f in cfg.team.followers))
-                    # Vision after the setpoints: it is not on the mocap->setpoint path.
-                    for p in vision:
-                        links[p.body].send_vision_pose(p.t_ns, p.position_m, p.quaternion_wxyz)
                     loop.end()
-                    # --- recording (after the cycle's outputs are on the wire)
-                    for tr in truth.drain():  # simulation truth: for the metrics only
-                        self._truth[tr.vehicle] = tr
-                    if sim_t0 is None and out.phase != Phase.PREFLIGHT:
-                        sim_t0 = t
-                    for ev in out.events:
-                        rec.event(ev.t_s, ev.kind, ev.data)
-                    if out.phase == Phase.COOPERATIVE:
-                        self._score(t, out)
-                    rec.telemetry(self._telemetry_row(t, out))
+                    # --- after the cycle's outputs are on the wire
                     if self.viewer is not None:
                         # Frames at ~33 Hz, not every cycle: the page draws at 30 Hz and
                         # composing a frame is the priciest thing the viewer asks of us.
                         if now_ns - last_frame_ns >= viewer_period_ns:
                             last_frame_ns = now_ns
-                            self.viewer.update(self._viewer_frame(t, out, links, ugv_alive, loop))
+                            self.viewer.update(self._viewer_frame(t, out, links, ugv_link.ugv_status(now_ns).alive, loop))
                         for action in self.viewer.take_requests():
                             rec.event(t, "operator", {"button": action})
                             if action == "start":
-                                self.station.mission.request_start(t)
+                                mission.request_start(t)
                             elif action == "land":
-                                self.station.mission.request_land(t)
+                                mission.request_land(t)
                             elif action == "stop":
-                                self.station.mission.request_stop(t)
+                                mission.request_shutdown(t, "operator stop")
+                                t_shutdown = t_shutdown or t
                     if t - self._stats_t >= 1.0:
                         # Percentiles are O(history): once a second, off the next wake-up's path.
                         self._stats_t = t
                         self._loop_stats = loop.stats()
+                        if out.phase == Phase.PREFLIGHT and not waiting_said and t - self._t_start_s > 5.0:
+                            waiting_said = True
+                            print("gcs: waiting in preflight for " + self._preflight_missing(t, links, ugv_link, now_ns),
+                                  flush=True)
                     if now_ns - last_status_ns >= status_period_ns:
                         last_status_ns = now_ns
-                        self._publish_status(status_pub, now_ns, out, uav_status, ugv_alive)
+                        self._publish_status(status_pub, now_ns, out, {n: l.uav_status() for n, l in links.items()},
+                                             ugv_link.ugv_status(now_ns).alive)
                     if out.phase in (Phase.DONE, Phase.ABORTED):
                         if t_end_phase is None:
                             t_end_phase = t
-                            completed = out.phase == Phase.DONE
                         elif t - t_end_phase >= _LINGER_S:
                             break
-                    if duration_s is not None and time.monotonic() - wall0 >= duration_s:
-                        rec.event(t, "stopped", {"reason": f"--duration {duration_s:g} s reached"})
+                    if t_shutdown is not None and t - t_shutdown > shutdown_limit_s:
+                        rec.event(t, "stopped", {"reason": "shutdown took too long; autopilots land on their own"})
                         break
+                if force.is_set():
+                    rec.event(time.monotonic(), "stopped", {"reason": "forced"})
+                    # Forced out: still leave every UAV in its autopilot's own landing.
+                    for name, link in links.items():
+                        st = link.uav_status()
+                        if st.connected and st.armed and not st.landed:
+                            link.land()
                 # Leave the UGV braking, not coasting on its last command.
-                self._drive_seq += 1
-                drive_pub.put(DriveCmd(t_ns=time.monotonic_ns(), seq=self._drive_seq, speed_mps=0.0, steer_rad=0.0,
-                                       valid_for_ms=self.cfg.ugv.command_valid_for_ms))
+                driver.halt_ugv(time.monotonic_ns())
+                if self.stop_reason is not None:
+                    rec.event(t, "stopped", {"reason": self.stop_reason})
+                time.sleep(0.05)  # let the last commands leave before the sockets close
         finally:
             trace.close()
             for link in links.values():
@@ -290,90 +311,51 @@ class Gcs:
                 self.viewer.close()
             wall = time.monotonic() - wall0
             stats = loop.stats()
-            metrics = metrics_document(
-                self.acc,
-                completed=completed,
-                sim_time_s=(time.monotonic() - sim_t0) if sim_t0 is not None else 0.0,
-                wall_time_s=wall,
-                failsafes=self.station.mission.failsafes,
-            )
-            metrics["gcs_loop"] = stats
-            rec.write_json("metrics.json", metrics)
+            counters = self._counters()
+            if driver is not None:
+                sim_t = (t - driver.t_first_active_s) if driver.t_first_active_s is not None else 0.0
+                metrics = driver.finish(sim_time_s=sim_t, wall_time_s=wall,
+                                        extra={"gcs_loop": stats, "counters": counters,
+                                               "stop_reason": self._final_reason()})
+            else:
+                metrics = {}
             rec.close()
-            try:
-                from gcs.adapters.report import write_report
-
-                write_report(self.out_dir / "report.png", path=self.station.path, series=self.acc.series, metrics=metrics)
-            except Exception:  # a report must never hide the run's result
-                log.exception("report.png could not be written")
-        return GcsResult(completed, metrics, self.out_dir, stats)
+        return GcsResult(self.station.mission.completed, metrics, self.out_dir, stats, counters)
 
     # --- pieces of the loop --------------------------------------------------------
 
-    def _act(self, out: StationOutput, links: dict[str, MavlinkLink], drive_pub, now_ns: int) -> None:
-        for req in out.requests:
-            links[req.vehicle].execute(req)
-        position_mode = self.cfg.mavlink.setpoint_mode == "position"
-        for name, sp in out.setpoints.items():
-            if sp is None:
-                continue
-            view = out.followers[name]
-            if position_mode and view.reference is not None:
-                links[name].send_position_target(view.reference)
-            else:
-                links[name].send_attitude_target(sp)
-        self._drive_seq += 1
-        drive_pub.put(
-            DriveCmd(
-                t_ns=now_ns,
-                seq=self._drive_seq,
-                speed_mps=out.drive.speed_mps,
-                steer_rad=out.drive.steer_rad,
-                valid_for_ms=self.cfg.ugv.command_valid_for_ms,
-            )
-        )
+    def _final_reason(self) -> str:
+        """Why the run ended, in one line (metrics.json ``stop_reason``)."""
+        m = self.station.mission
+        if m.completed:
+            return "completed"
+        if self.stop_reason is not None:
+            return self.stop_reason
+        if m.failsafes:
+            f = m.failsafes[0]
+            return f"failsafe {f['kind']}: {f['detail']}"
+        return f"ended in {m.phase}"
 
-    def _score(self, t: float, out: StationOutput) -> None:
-        """Errors from the simulator's truth when it is there; from mocap otherwise."""
-        ugv = self.cfg.ugv.name
-        from gcs.core.frames import euler_from_quat
-
-        tr = self._truth.get(ugv)
-        names = [f.name for f in self.cfg.team.followers]
-        if tr is not None and all(n in self._truth for n in names):
-            yaw = euler_from_quat(tr.quaternion_wxyz)[2]
-            uavs = {n: (self._truth[n].position_m, euler_from_quat(self._truth[n].quaternion_wxyz)) for n in names}
-            ugv_xy = (tr.position_m[0], tr.position_m[1])
-            vel = (tr.velocity_mps[0], tr.velocity_mps[1])
-            yaw_rate = tr.rates_radps[2]
-        else:
-            self.acc.source = "mocap"
-            e = self.station.estimate(ugv, t)
-            yaw, ugv_xy, vel, yaw_rate = e.yaw_rad, e.position_m[:2], e.velocity_mps[:2], e.yaw_rate_radps
-            uavs = {}
-            for n in names:
-                en = self.station.estimate(n, t)
-                uavs[n] = (en.position_m, (en.roll_rad, en.pitch_rad, en.yaw_rad))
-        self.acc.add(
-            t,
-            ugv_xy_m=ugv_xy,
-            ugv_yaw_rad=yaw,
-            ugv_velocity_mps=vel,
-            ugv_yaw_rate_radps=yaw_rate,
-            s_ref_m=out.ugv_s_ref_m,
-            uavs=uavs,
-        )
-
-    def _telemetry_row(self, t: float, out: StationOutput) -> dict:
-        row = {
-            "t_s": round(t, 4),
-            "phase": str(out.phase),
-            "drive": [round(out.drive.speed_mps, 4), round(out.drive.steer_rad, 4)],
-            "s_ref": round(out.ugv_s_ref_m, 4),
+    def _counters(self) -> dict:
+        """Malformed and rejected input, per source (metrics.json ``counters``)."""
+        st = self.station
+        return {
+            "mocap_rejected": st.mocap_rejected,
+            "mocap_unknown_body": st.mocap_unknown,
+            "estimators": {n: dict(e.counters) for n, e in st.estimators.items()},
         }
-        for name, tr in self._truth.items():
-            row[name] = [round(v, 4) for v in tr.position_m]
-        return row
+
+    def _preflight_missing(self, t: float, links, ugv_link, now_ns: int) -> str:
+        missing = []
+        for b, est in self.station.estimators.items():
+            if not est.estimate(t).healthy:
+                missing.append(f"mocap of {b}")
+        for n, link in links.items():
+            if not link.uav_status().connected:
+                missing.append(f"{n}'s heartbeat at {link.url if hasattr(link, 'url') else '?'}")
+        if not ugv_link.ugv_status(now_ns).alive:
+            missing.append(f"{self.cfg.ugv.name}'s liveliness on Zenoh")
+        return ", ".join(missing) or "the operator's Start"
 
     def _publish_status(self, pub, now_ns: int, out: StationOutput, uav_status, ugv_alive: bool) -> None:
         self._status_seq += 1

@@ -14,13 +14,30 @@ import numpy as np
 from gcs.config import Config, ConfigError, load_config
 
 
-def install_stop_signals() -> threading.Event:
-    """An event set by SIGTERM or SIGINT, so a loop ends cleanly (sockets closed,
-    sessions closed, threads joined) instead of dying mid-write."""
-    stop = threading.Event()
+class StopRequest(threading.Event):
+    """Set by the first SIGINT/SIGTERM: stop safely (land, halt, then exit). The second
+    sets :attr:`force` too: stop now. ``signals`` counts them."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.force = threading.Event()
+        self.signals = 0
+
+    def request(self) -> None:
+        self.signals += 1
+        if self.is_set():
+            self.force.set()
+        self.set()
+
+
+def install_stop_signals() -> StopRequest:
+    """A :class:`StopRequest` set by SIGTERM or SIGINT, so a loop ends cleanly (vehicles
+    safe, sockets and sessions closed, threads joined) instead of dying mid-write; a
+    second signal forces."""
+    stop = StopRequest()
 
     def _handler(signum, frame):  # noqa: ARG001
-        stop.set()
+        stop.request()
 
     signal.signal(signal.SIGTERM, _handler)
     signal.signal(signal.SIGINT, _handler)
