@@ -5,6 +5,12 @@ rate, adds the noise, latency, jitter, dropouts and outliers of
 :class:`~vehicles_sim.models.mocap.MocapModel`, and publishes each body's pose on
 ``tandem/<dep>/mocap/<body>/pose`` when the frame would reach the workstation, stamped
 with its mid-exposure time as Motive stamps its frames.
+
+With ``[mavlink] vision_path = "direct"`` it also sends each UAV's pose straight to that
+UAV's autopilot as VISION_POSITION_ESTIMATE (at ``mavlink.vision_hz``, signed when a
+key is configured), as a lab's mocap bridge on the companion computer does: the UAV
+keeps its position estimate when the GCS is gone, so its own failsafe can hold and
+land in place.
 """
 
 from __future__ import annotations
@@ -12,6 +18,7 @@ from __future__ import annotations
 import argparse
 import heapq
 import pathlib
+import socket
 import time
 
 import numpy as np
@@ -25,6 +32,49 @@ from vehicles_sim.params import mocap_params
 
 # Truth older than this is not sampled: the vehicle process is gone (or stalled).
 _TRUTH_MAX_AGE_NS = 100_000_000
+# MAV_COMP_ID_VISUAL_INERTIAL_ODOMETRY: the component a vision source speaks as.
+_VISION_COMPID = 197
+
+
+class VisionSender:
+    """VISION_POSITION_ESTIMATE to one autopilot over UDP, as its own vision source
+    (the vehicle's sysid, component 197), signed with the run's key if there is one."""
+
+    def __init__(self, url: str, *, sysid: int, key: bytes | None, vision_hz: float) -> None:
+        from gcs.adapters.links.mavlink.codec import vision_position_estimate_message
+        from gcs.adapters.links.mavlink.signing import ReplayGuard, enable_signing, new_parser, stamp_outgoing
+        from gcs.adapters.links.url import parse_mavlink_url
+
+        u = parse_mavlink_url(url)
+        if u.kind not in ("udp", "udpout"):
+            raise ValueError(f"vision_path direct: {url!r}: only udp:HOST:PORT autopilots are served")
+        self._addr = (u.host, u.port)
+        self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self._sock.bind(("127.0.0.1" if u.host in ("127.0.0.1", "localhost") else "0.0.0.0", 0))
+        self._mav = new_parser(sysid, _VISION_COMPID)
+        self._stamp = stamp_outgoing
+        if key is not None:
+            enable_signing(self._mav, ReplayGuard(key), link_id=_VISION_COMPID)
+        self._encode = vision_position_estimate_message
+        self._period_ns = int(1e9 / vision_hz)
+        self._last_ns = -(1 << 62)
+        self.sent = 0
+
+    def offer(self, t_ns: int, position_m, quaternion_wxyz) -> None:
+        if t_ns - self._last_ns < self._period_ns:
+            return
+        self._last_ns = t_ns
+        self._stamp(self._mav)
+        buf = self._encode(t_ns, position_m, quaternion_wxyz).pack(self._mav)
+        self._mav.seq = (self._mav.seq + 1) % 256
+        try:
+            self._sock.sendto(buf, self._addr)
+            self.sent += 1
+        except OSError:
+            pass  # the autopilot is not there (yet): vision is a stream, the next one follows
+
+    def close(self) -> None:
+        self._sock.close()
 
 
 def run(cfg, *, stop, duration_s: float | None = None) -> int:
@@ -36,6 +86,13 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
         keys = bus.keys
         sub = bus.subscribe(keys.truth_all(), Truth, depth=64)
         pubs = {b: bus.publisher(keys.mocap_pose(b), MocapPose, express=True) for b in bodies}
+        vision: dict[str, VisionSender] = {}
+        if cfg.mavlink.vision_path == "direct":
+            from gcs.adapters.links.mavlink.signing import signing_key_from_config
+
+            key = signing_key_from_config(cfg.mavlink)
+            for f in cfg.team.followers:
+                vision[f.name] = VisionSender(f.mavlink, sysid=f.sysid, key=key, vision_hz=cfg.mavlink.vision_hz)
         latest: dict[str, Truth] = {}
         pending: list[tuple[int, int, list[MocapSample]]] = []
         frame = 0
@@ -72,9 +129,10 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
                 _, seq, samples = heapq.heappop(pending)
                 trace("pub", seq, time.monotonic_ns())
                 for smp in samples:  # a frame's bodies go out back to back, as one NatNet packet
+                    t_ns = int(round(smp.t_exposure_s * 1e9))
                     pubs[smp.body].put(
                         MocapPose(
-                            t_ns=int(round(smp.t_exposure_s * 1e9)),
+                            t_ns=t_ns,
                             seq=seq,
                             body=smp.body,
                             position_m=smp.position_m,
@@ -82,6 +140,12 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
                             tracking_valid=smp.tracking_valid,
                         )
                     )
+                for smp in samples:  # vision after the GCS's poses: the GCS's path is the tight one
+                    vs = vision.get(smp.body)
+                    if vs is not None and smp.tracking_valid:
+                        vs.offer(int(round(smp.t_exposure_s * 1e9)), smp.position_m, smp.quaternion_wxyz)
+        for vs in vision.values():
+            vs.close()
     trace.close()
     return 0
 
