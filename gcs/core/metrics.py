@@ -161,3 +161,22 @@ def metrics_document(
         "followers": summ["followers"],
         "failsafes": list(failsafes),
     }
+
+
+def _fmt(v: object) -> str:
+    return f"{v:.4f}" if isinstance(v, float) else str(v)
+
+
+def metrics_table(metrics: dict) -> str:
+    """Human-readable table of a metrics object, the paper's bounds beside the figures."""
+    bounds = PAPER_BOUNDS
+    lines = [f"{'metric':<28}{'value':>10}  {'paper':>8}"]
+    for group in ("ugv", "uav"):
+        for k, v in metrics[group].items():
+            b = bounds.get((group, k))
+            lines.append(f"{group + '.' + k:<28}{_fmt(v):>10}  {('<= ' + str(b)) if b else '':>8}")
+    lines.append(f"{'completed':<28}{str(metrics['completed']):>10}")
+    lines.append(f"{'sim_time_s':<28}{_fmt(metrics['sim_time_s']):>10}")
+    lines.append(f"{'realtime_factor':<28}{_fmt(metrics['realtime_factor']):>10}")
+    lines.append(f"{'failsafes':<28}{len(metrics['failsafes']):>10}")
+    return "\n".join(lines)

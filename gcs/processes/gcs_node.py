@@ -31,6 +31,7 @@ from gcs.adapters.zenoh_links import ZenohTruth, ZenohUgvLink
 from gcs.processes.driver import PoseSample, StationDriver
 from gcs.core.station import Station, StationOutput
 from gcs.adapters.trace import Trace
+from gcs.adapters.links.mavlink.signing import signing_key_from_config
 
 log = logging.getLogger("tandem.gcs")
 
@@ -147,7 +148,7 @@ class Gcs:
 
     def run(self, *, stop: threading.Event, duration_s: float | None = None) -> GcsResult:
         cfg = self.cfg
-        key = bytes.fromhex(cfg.mavlink.signing_key_hex) if cfg.mavlink.signing_key_hex else None
+        key = signing_key_from_config(cfg.mavlink)
         force = getattr(stop, "force", None) or threading.Event()
         links: dict[str, MavlinkLink] = {}
         rec = RunRecorder(self.out_dir)
@@ -251,6 +252,12 @@ class Gcs:
                         pose_samples.append(PoseSample(p.body, p.t_ns, p.seq, p.position_m, p.quaternion_wxyz,
                                                        p.tracking_valid, a))
                     out = driver.cycle(t, pose_samples)
+                    for ev in out.events:
+                        if ev.kind == "phase":
+                            print(f"gcs: phase {ev.data['from']} -> {ev.data['to']}"
+                                  + (f" ({ev.data['reason']})" if "reason" in ev.data else ""), flush=True)
+                        elif ev.kind == "failsafe":
+                            print(f"gcs: failsafe {ev.data['kind']}: {ev.data['detail']}", flush=True)
                     if trace.enabled:
                         trace("cycle", max((p.seq for p in samples), default=-1), ugv_link.seq,
                               time.monotonic_ns(), *(links[f.name].last_setpoint_seq for f in cfg.team.followers))

@@ -5,9 +5,19 @@ config's endpoints, for a GCS started separately (``tandem gcs``) or a third-par
 station. ``tandem run`` resolves free ports into a run config, starts the vehicles,
 then the GCS, waits for the scenario to end and prints its metrics.
 
-No process outlives the launcher: children get SIGTERM (then SIGKILL) when the run
-ends, when one of them dies, on Ctrl-C, and — through ``PR_SET_PDEATHSIG`` — even when
-the launcher itself is killed.
+The launcher supervises as a lab's safety officer would: it never stops a vehicle that
+is still in the air (or a UGV still moving) unless forced. Ctrl-C asks the GCS to land
+everything and exit; a second Ctrl-C forces. When a vehicle dies, the GCS's own
+failsafes act (the launcher leaves it alone); when the GCS dies, the vehicles are left
+running so their own failsafes act, as real ones would, and are stopped once the
+watcher (:mod:`gcs.processes.supervisor`) sees every UAV on the ground and the UGV at
+rest, or after a bound. No process outlives the launcher: children get SIGTERM (then
+SIGKILL) at the end, and — through ``PR_SET_PDEATHSIG`` — even when the launcher itself
+is killed.
+
+Exit status of ``tandem run``: 0 when the scenario completed, 1 when it did not (a
+failsafe, a stop, a process that died: the line printed says which), 2 for a
+configuration error.
 """
 
 from __future__ import annotations
@@ -16,6 +26,7 @@ import ctypes
 import json
 import os
 import pathlib
+import secrets
 import signal
 import socket
 import subprocess
@@ -28,6 +39,9 @@ from gcs.config import Config, config_from_dict, config_to_dict, save_config
 
 _PR_SET_PDEATHSIG = 1
 _STOP_GRACE_S = 5.0
+# After the GCS is gone, how long the vehicles' own failsafes get to bring them down
+# (offboard loss + hold + a 1 m landing + auto-disarm) before they are stopped anyway.
+_SETTLE_TIMEOUT_S = 30.0
 
 
 def free_port(kind: str = "tcp") -> int:
@@ -113,6 +127,14 @@ class Child:
     def alive(self) -> bool:
         return self.proc.poll() is None
 
+    def interrupt(self) -> None:
+        """SIGINT, as a terminal's Ctrl-C (a tandem process stops safely on the first)."""
+        if self.alive():
+            try:
+                self.proc.send_signal(signal.SIGINT)
+            except ProcessLookupError:
+                pass
+
     def terminate(self) -> None:
         if self.alive():
             try:
@@ -192,14 +214,23 @@ def run_stack(
     stop: threading.Event | None = None,
     on_started=None,
     announce: bool = True,
+    on_poll=None,
 ) -> int:
-    """``tandem run``: vehicles, then the GCS; returns the GCS's exit status (0 iff the
-    scenario completed), 1 when a vehicle process died."""
+    """``tandem run``: vehicles, then the GCS; returns 0 iff the scenario completed.
+
+    ``on_poll(stack, watch, now_s)``, when given, runs every poll of the supervision loop
+    (fault injection). ``stop`` may be a :class:`~gcs.processes.runtime.StopRequest`:
+    its first setting asks the GCS to land and exit, its ``force`` ends everything now.
+    """
+    from gcs.processes.supervisor import TeamWatch
+
     out_dir.mkdir(parents=True, exist_ok=True)
-    run_cfg = resolve_ports(cfg)
+    run_cfg = provision_run(resolve_ports(cfg), out_dir)
     cfg_path = save_config(run_cfg, out_dir / "config.toml")
     stop = stop or threading.Event()
-    with Stack(out_dir) as stack:
+    force = getattr(stop, "force", None) or threading.Event()
+    rc = 1
+    with Stack(out_dir) as stack, TeamWatch(run_cfg) as watch:
         for name, argv, ready_text in vehicle_commands(cfg_path, run_cfg):
             stack.start(name, argv, ready_text=ready_text)
         gcs_argv = [sys.executable, "-m", "gcs.cli", "gcs", "--config", str(cfg_path), "--out", str(out_dir)]
@@ -213,27 +244,86 @@ def run_stack(
                 print(line, flush=True)
         if on_started is not None:
             on_started(stack)
-        vehicle_died: Child | None = None
+        asked_stop = asked_force = False
+        reported: set[str] = set()
+        printed = 0
         while gcs.alive():
-            if stop.wait(0.1):
-                gcs.terminate()
-                break
-            dead = [c for c in stack.dead() if c is not gcs]
-            if dead:
-                vehicle_died = dead[0]
-                gcs.terminate()
-                break
+            time.sleep(0.02)
+            watch.poll()
+            now = time.monotonic()
+            if on_poll is not None:
+                on_poll(stack, watch, now)
+            if announce:
+                printed = _echo_phases(gcs, printed)
+            if stop.is_set() and not asked_stop:
+                asked_stop = True
+                gcs.interrupt()  # the GCS lands everything, then exits
+            if force.is_set() and not asked_force:
+                asked_force = True
+                gcs.interrupt()  # the second signal: the GCS exits now
+            for c in stack.dead():
+                if c is not gcs and c.name not in reported:
+                    # The GCS's failsafes act on it (a UAV lands in place, the UGV...):
+                    # the launcher only says so.
+                    reported.add(c.name)
+                    print(f"tandem run: {c.name} exited with {c.proc.returncode}; see {c.log_path}", file=sys.stderr)
         rc = gcs.reap(30.0)
+        if announce:
+            _echo_phases(gcs, printed)
         stack.children.remove(gcs)
-    if vehicle_died is not None:
-        print(f"tandem run: {vehicle_died.name} exited with {vehicle_died.proc.returncode}; see {vehicle_died.log_path}",
-              file=sys.stderr)
-        return 1
-    return rc
+        if rc not in (0, 1):
+            print(f"tandem run: the GCS exited with {rc}; the vehicles' own failsafes act", file=sys.stderr)
+        if not force.is_set():
+            # Nothing is stopped in the air: wait for the vehicles to be down and at rest.
+            deadline = time.monotonic() + _SETTLE_TIMEOUT_S
+            while time.monotonic() < deadline and not force.is_set():
+                watch.poll()
+                now = time.monotonic()
+                if on_poll is not None:
+                    on_poll(stack, watch, now)
+                if watch.safe(_alive(stack)):
+                    break
+                time.sleep(0.05)
+            else:
+                if not force.is_set():
+                    print(f"tandem run: vehicles not at rest after {_SETTLE_TIMEOUT_S:.0f} s; stopping them",
+                          file=sys.stderr)
+    dead = [n for n in reported]
+    if rc == 0 and dead:
+        rc = 1
+    return 0 if rc == 0 else 1
+
+
+def _alive(stack: Stack) -> dict[str, bool]:
+    return {c.name: c.alive() for c in stack.children}
+
+
+def _echo_phases(gcs: Child, printed: int) -> int:
+    """``tandem run`` prints the GCS's phase changes and stop messages as they happen."""
+    lines = gcs.lines
+    for line in lines[printed:]:
+        if line.startswith(("gcs: phase", "gcs: failsafe", "gcs: shutdown", "gcs: ")):
+            print(line, flush=True)
+    return len(lines)
+
+
+def provision_run(cfg: Config, out_dir: pathlib.Path) -> Config:
+    """Per-run secrets for a simulated stack: a MAVLink 2 signing key (a file, mode 0600)
+    when the config has none, so a stranger on the network can neither command a UAV
+    nor replay what the GCS sent."""
+    d = config_to_dict(cfg)
+    m = d["mavlink"]
+    if not m["signing_key_hex"] and not m.get("signing_key_file"):
+        key_path = out_dir / "mavlink_signing.key"
+        fd = os.open(key_path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+        with os.fdopen(fd, "w") as fh:
+            fh.write(secrets.token_hex(32) + "\n")
+        m["signing_key_file"] = str(key_path.resolve())
+    return config_from_dict(d, source="<run config>")
 
 
 def print_metrics(out_dir: pathlib.Path) -> dict | None:
-    from gcs.cli import metrics_table
+    from gcs.core.metrics import metrics_table
 
     path = out_dir / "metrics.json"
     if not path.exists():

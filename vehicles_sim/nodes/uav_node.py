@@ -78,6 +78,7 @@ from vehicles_sim.nodes.mavlink_server import MavlinkServer, Peer, mavlink2  # n
 
 from gcs.core import frames
 from gcs.adapters.trace import Trace
+from gcs.adapters.links.mavlink.signing import signing_key_from_config
 from gcs.adapters.bus import Bus, zenoh_settings
 from gcs.config import Config, Follower
 from gcs.processes.runtime import install_stop_signals, load_config_or_exit, ready
@@ -228,7 +229,7 @@ class UavNode:
                 raise NodeError(f"sim.uav.telemetry_hz: unknown stream {stream!r} (supported: {', '.join(STREAMS)})")
             intervals[STREAMS[stream]] = 1.0 / hz if hz > 0 else 0.0
         self.default_intervals_s = intervals
-        self.key = bytes.fromhex(cfg.mavlink.signing_key_hex) if cfg.mavlink.signing_key_hex else None
+        self.key = signing_key_from_config(cfg.mavlink)
 
         try:
             params = autopilot_params(cfg, f)
