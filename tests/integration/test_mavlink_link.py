@@ -14,24 +14,20 @@ import math
 import os
 import select
 import struct
-import subprocess
-import sys
 import threading
 import time
 from dataclasses import dataclass
-from pathlib import Path
 
 import pytest
 
 os.environ["MAVLINK20"] = "1"
-from pymavlink import mavutil  # noqa: E402
-from pymavlink.dialects.v20 import ardupilotmega as mav2  # noqa: E402
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mav2
 
-from gcs.core.control.position import AttitudeTarget, PositionReference  # noqa: E402
-from gcs.adapters.links.mavlink import MavlinkLink  # noqa: E402
-from gcs.core.station import Request  # noqa: E402
+from gcs.adapters.links.mavlink import MavlinkLink
+from gcs.core.control.position import AttitudeTarget, PositionReference
+from gcs.core.station import Request
 
-REPO = Path(__file__).resolve().parents[2]
 KEY = bytes(range(32))
 
 
@@ -352,7 +348,7 @@ def test_close_is_prompt_when_the_peer_is_gone():
     link.close()
     assert time.monotonic() - t0 < 0.5
     assert pending.done and pending.error in ("closed", "timeout")
-    assert link._conn.port.fileno() == -1  # socket closed
+    assert link._transport.closed  # socket closed
     assert link.arm().error == "closed"
     assert not link.send_attitude_target(AttitudeTarget(0.0, 0.0, 0.0, 0.5))
     link.close()  # idempotent
@@ -363,10 +359,8 @@ def test_close_is_prompt_when_the_peer_is_gone():
 
 def test_reader_thread_stops_when_the_body_raises():
     peer = FakeAutopilot()
-    with peer:
-        with pytest.raises(RuntimeError, match="boom"):
-            with make_link(peer):
-                raise RuntimeError("boom")
+    with peer, pytest.raises(RuntimeError, match="boom"), make_link(peer):
+        raise RuntimeError("boom")
     assert not [t for t in threading.enumerate() if t.name.startswith("mavlink-")]
 
 
@@ -409,7 +403,7 @@ def test_from_config():
     cfg = load_config()
     link = MavlinkLink.from_config(cfg.team.followers[0], cfg.mavlink)
     assert link.name == "uav1" and link.target_system == 1 and link.source_system == 255
-    assert link._device == "udpout:127.0.0.1:14580"
+    assert link._transport.url.pymavlink_device() == ("udpout:127.0.0.1:14580", 0)
 
 
 # --- modes ----------------------------------------------------------------------------
@@ -812,10 +806,6 @@ def test_link_quality_drops_when_sequence_numbers_are_skipped():
 # --- the simulated autopilot, for real -------------------------------------------------------
 
 
-@pytest.mark.skipif(
-    not (REPO / "vehicles_sim" / "uav_node.py").exists(),
-    reason="vehicles_sim/uav_node.py (the simulated autopilot) does not exist yet",
-)
 @pytest.mark.parametrize("signed", [False, True], ids=["unsigned", "signed"])
 def test_against_the_simulated_autopilot(write_config, spawn, signed):
     """Drive ``python -m vehicles_sim uav`` (fixtures of tests/integration/conftest.py)

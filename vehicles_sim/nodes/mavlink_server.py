@@ -11,9 +11,12 @@ peer that asked.
 Robustness: a datagram is parsed on its own (UDP frames never span datagrams), so a
 truncated or garbage datagram cannot swallow the next one; whatever does not decode
 is dropped and counted by kind. With a signing key every outgoing frame is signed and
-an incoming frame that is unsigned or badly signed is rejected (pymavlink's
-``allow_unsigned_callback`` answering False) and counted; a peer that never sent a
-correctly signed frame gets nothing.
+an incoming frame that is unsigned, badly signed or replayed is rejected and counted; a
+peer that never sent a correctly signed frame gets nothing. Replay protection is per
+(link id, system id, component id) across every peer: one
+:class:`~gcs.adapters.links.mavlink.signing.ReplayGuard` for the socket, shared by the
+peers' parsers, so a signed frame captured from one peer and sent again from a new
+source address is a replay, not a new stream.
 
 There is no thread here: the owner polls :meth:`receive` when :meth:`fileno` is
 readable (one reader per socket) and calls :meth:`send` from the same loop.
@@ -26,22 +29,26 @@ import os
 # Before any pymavlink import: mavutil and the dialects read it at import time.
 os.environ["MAVLINK20"] = "1"
 
-import errno  # noqa: E402
-import socket  # noqa: E402
-import time  # noqa: E402
-from collections import deque  # noqa: E402
-from collections.abc import Iterable, Mapping  # noqa: E402
-from dataclasses import dataclass, field  # noqa: E402
+import errno
+import socket
+from collections import deque
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
 
-from pymavlink.dialects.v20 import common as mavlink2  # noqa: E402
+from pymavlink.dialects.v20 import common as mavlink2
 
-_SIGNING_EPOCH_S = 1420070400  # MAVLink 2 signing time stamps count 10 us from 2015-01-01
+from gcs.adapters.links.mavlink.signing import (
+    ReplayGuard,
+    enable_signing,
+    new_parser,
+    reset_parser,
+    signing_timestamp_now,
+    stamp_outgoing,
+)
+
+__all__ = ["MavlinkServer", "Peer", "ServerCounters", "mavlink2", "signing_timestamp_now"]
+
 _MAX_DATAGRAM = 65535
-
-
-def signing_timestamp_now() -> int:
-    """MAVLink 2 signing time stamp (10 us units since 2015-01-01 UTC)."""
-    return int((max(time.time(), _SIGNING_EPOCH_S) - _SIGNING_EPOCH_S) * 100_000)
 
 
 @dataclass
@@ -71,7 +78,10 @@ class ServerCounters:
     malformed: int = 0
     """Bytes that are not a MAVLink frame: bad CRC, length, prefix, truncated frames."""
     bad_signature: int = 0
-    """Unsigned or badly signed frames rejected because signing is required."""
+    """Frames rejected by signing: unsigned, badly signed, or replayed."""
+    replayed: int = 0
+    """Of those, correctly signed frames refused for their timestamp (not after the
+    stream's last one, or a new stream over a minute old)."""
     unknown_id: int = 0
     """Well-formed frames of message ids outside the dialect."""
     send_errors: int = 0
@@ -99,11 +109,11 @@ class MavlinkServer:
         peer_timeout_s: float = 10.0,
         max_peers: int = 16,
     ) -> None:
-        if signing_key is not None and len(signing_key) != 32:
-            raise ValueError("a MAVLink 2 signing key has 32 bytes")
         self.sysid = sysid
         self.compid = compid
         self.signing_key = signing_key
+        self.guard = ReplayGuard(signing_key) if signing_key is not None else None
+        """The socket's one signing state for every peer (raises on a bad key length)."""
         self.default_intervals_s = dict(default_intervals_s or {})
         self.peer_timeout_s = peer_timeout_s
         self.max_peers = max_peers
@@ -157,17 +167,11 @@ class MavlinkServer:
                 self.counters.peers_refused += 1
                 return None
             del self._peers[min(stale, key=lambda a: self._peers[a].last_rx_s)]
-        mav = mavlink2.MAVLink(None, srcSystem=self.sysid, srcComponent=self.compid)
-        mav.robust_parsing = True
+        mav = new_parser(self.sysid, self.compid, dialect=mavlink2)
         link_id = self._next_link_id
         self._next_link_id = (self._next_link_id + 1) % 256
-        if self.signing_key is not None:
-            s = mav.signing
-            s.secret_key = self.signing_key
-            s.sign_outgoing = True
-            s.link_id = link_id
-            s.timestamp = signing_timestamp_now()
-            s.allow_unsigned_callback = lambda _mav, _msg_id: False
+        if self.guard is not None:
+            enable_signing(mav, self.guard, link_id=link_id)
         peer = Peer(address=addr, mav=mav, link_id=link_id, first_s=now_s, last_rx_s=now_s)
         for msg_id, interval in self.default_intervals_s.items():
             peer.intervals_s[msg_id] = interval
@@ -185,15 +189,6 @@ class MavlinkServer:
         return gone
 
     # ------------------------------------------------------------------ receive
-
-    @staticmethod
-    def _reset_parser(mav: mavlink2.MAVLink) -> int:
-        """Drop a partial frame left at the end of a datagram; returns its length."""
-        left = len(mav.buf) - mav.buf_index
-        mav.buf = bytearray()
-        mav.buf_index = 0
-        mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
-        return left
 
     def receive(self, now_s: float) -> list[tuple[Peer, object]]:
         """Every datagram waiting now, parsed: (peer, message) for each valid frame."""
@@ -220,13 +215,13 @@ class MavlinkServer:
             except Exception:  # noqa: BLE001 - pymavlink raises several kinds on garbage
                 msgs = []
                 c.malformed += 1
-            if self._reset_parser(mav):
+            if reset_parser(mav):  # a partial frame left at the end of the datagram
                 c.malformed += 1
             for m in msgs:
                 kind = m.get_type()
                 if kind == "BAD_DATA":
                     if "signature" in str(getattr(m, "reason", "")).lower():
-                        c.bad_signature += 1
+                        self._count_signing()
                     else:
                         c.malformed += 1
                     continue
@@ -241,6 +236,13 @@ class MavlinkServer:
                 c.messages += 1
                 out.append((peer, m))
 
+    def _count_signing(self) -> None:
+        g = self.guard
+        if g is None:
+            return
+        self.counters.bad_signature = g.counters.rejected
+        self.counters.replayed = g.counters.replayed + g.counters.stale_new_stream
+
     # ------------------------------------------------------------------ send
 
     def send(self, msg: object, peer: Peer | None = None) -> int:
@@ -249,6 +251,7 @@ class MavlinkServer:
         n = 0
         for p in targets:
             mav = p.mav
+            stamp_outgoing(mav)
             try:
                 buf = msg.pack(mav)  # type: ignore[attr-defined]
             except Exception:  # noqa: BLE001 - a field out of range must not stop the node

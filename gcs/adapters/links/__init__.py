@@ -1,6 +1,6 @@
 """Links from the workstation to the vehicles' autopilots.
 
-``gcs.adapters.links.mavlink.MavlinkLink`` is the GCS side of one MAVLink 2 link (pymavlink). It
-is imported from its module, not from here, so that importing this package does not pull
-in pymavlink.
+``gcs.adapters.links.mavlink`` (a package) is MAVLink 2 over pymavlink; import from it,
+not from here, so that importing this package (e.g. for :mod:`.url` or :mod:`.keys`,
+which :mod:`gcs.config` uses) does not pull in pymavlink.
 """

@@ -1,0 +1,222 @@
+"""The byte side of one MAVLink 2 link: the URL, the pymavlink connection, the one
+reader thread, the parser and signing.
+
+The reader thread is the only consumer of incoming bytes (pymavlink's ``recv_match``
+throws away messages of other types, so nothing else may read). It parses everything
+and hands each message to ``on_message``; between reads it calls ``on_tick`` (the
+owner's timers: heartbeat, command retries), which returns when it wants to run next.
+
+All sends share one lock: pymavlink's sender (sequence number, signing timestamp) is
+not thread-safe. No lock is held across a blocking call.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ["MAVLINK20"] = "1"
+
+import logging
+import math
+import select
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+from pymavlink import mavutil
+
+from gcs.adapters.links.mavlink.signing import (
+    ReplayGuard,
+    enable_signing,
+    new_parser,
+    reset_parser,
+    stamp_outgoing,
+)
+from gcs.adapters.links.url import MavlinkUrl, parse_mavlink_url
+
+log = logging.getLogger("tandem.mavlink")
+
+SELECT_S = 0.02
+"""Longest the reader waits for bytes: bounds close() latency and timer jitter."""
+_WARN_EVERY_S = 5.0
+
+
+class RateLimitedLog:
+    """log.warning at most every few seconds per key (a flood of bad frames must not
+    flood the log)."""
+
+    def __init__(self, every_s: float = _WARN_EVERY_S) -> None:
+        self.every_s = every_s
+        self._last: dict[str, float] = {}
+
+    def warn(self, key: str, fmt: str, *args: object, exc_info: bool = False) -> bool:
+        now = time.monotonic()
+        if now - self._last.get(key, -math.inf) < self.every_s:
+            return False
+        self._last[key] = now
+        log.warning(fmt, *args, exc_info=exc_info)
+        return True
+
+
+class Transport:
+    """One pymavlink connection with its reader thread; ``open``/``close`` or ``with``.
+
+    ``on_message(msg, rx_ns)`` runs on the reader thread for every parsed frame,
+    BAD_DATA included; ``on_truncated()`` when a UDP datagram ended in a partial frame;
+    ``on_tick(now_ns) -> next_ns`` before every wait.
+    """
+
+    def __init__(
+        self,
+        url: str | MavlinkUrl,
+        *,
+        source_system: int,
+        source_component: int,
+        signing_key: bytes | None,
+        name: str,
+        on_message: Callable[[Any, int], None],
+        on_tick: Callable[[int], int],
+        on_truncated: Callable[[], None],
+        warn: RateLimitedLog,
+    ) -> None:
+        self.url = url if isinstance(url, MavlinkUrl) else parse_mavlink_url(url)
+        self.name = name
+        self.source_system = source_system
+        self.source_component = source_component
+        self.guard = ReplayGuard(signing_key) if signing_key is not None else None
+        """Replay protection of what this link receives (None: unsigned link)."""
+        self._on_message = on_message
+        self._on_tick = on_tick
+        self._on_truncated = on_truncated
+        self._warn = warn
+        self._conn: Any = None
+        self._datagrams = False
+        # The encoder exists from the start so that a send before open() is a refused
+        # send, not an AttributeError; open() gives it the connection.
+        self.tx = new_parser(source_system, source_component)
+        self._rx: Any = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._send_lock = threading.Lock()
+        self.last_tx_seq = 0
+        """The MAVLink seq of the newest frame sent (for tracing)."""
+        self.sent = 0
+
+    @property
+    def running(self) -> bool:
+        return self._thread is not None
+
+    def open(self) -> None:
+        if self._thread is not None:
+            raise RuntimeError(f"link {self.name} is already open")
+        device, baud = self.url.pymavlink_device()
+        conn = mavutil.mavlink_connection(
+            device, baud=baud or 115200, source_system=self.source_system, source_component=self.source_component
+        )
+        try:
+            # Our own MAVLink 2 sender and parser, whatever dialect mavutil loaded; the
+            # connection object is only the transport.
+            tx = new_parser(self.source_system, self.source_component, conn)
+            rx = new_parser(self.source_system, self.source_component)
+            if self.guard is not None:
+                enable_signing(tx, self.guard, link_id=0, sign_outgoing=True)
+                enable_signing(rx, self.guard, link_id=0, sign_outgoing=False)
+            self._conn, self.tx, self._rx = conn, tx, rx
+            self._datagrams = isinstance(conn, mavutil.mavudp)
+            self._stop.clear()
+            self._thread = threading.Thread(target=self._run, name=f"mavlink-{self.name}", daemon=True)
+            self._thread.start()
+        except BaseException:
+            self._thread = None
+            self._conn = None
+            conn.close()
+            raise
+
+    def close(self) -> None:
+        """Stop and join the reader thread, then close the connection (idempotent)."""
+        thread, self._thread = self._thread, None
+        if thread is None:
+            return
+        self._stop.set()
+        thread.join(timeout=2.0)
+        if thread.is_alive():
+            log.error("link %s: reader thread did not stop within 2 s", self.name)
+        with self._send_lock:
+            try:
+                self._conn.close()
+            except OSError:
+                pass
+
+    @property
+    def closed(self) -> bool:
+        """True once the connection was closed (or never opened)."""
+        port = getattr(self._conn, "port", None)
+        if port is not None:
+            return port.fileno() == -1
+        return self._thread is None
+
+    @property
+    def local_address(self) -> tuple[str, int] | None:
+        """The local (host, port) of a UDP/TCP link, for diagnostics."""
+        port = getattr(self._conn, "port", None)
+        try:
+            return port.getsockname() if port is not None else None
+        except (OSError, AttributeError):
+            return None
+
+    # --- sending -------------------------------------------------------------------------
+
+    def send(self, msg: Any) -> int:
+        """Pack (sign) and send one message; monotonic_ns after it left, 0 when closed."""
+        with self._send_lock:
+            tx = self.tx
+            if self._thread is None:
+                return 0
+            stamp_outgoing(tx)
+            tx.send(msg)
+            self.last_tx_seq = (tx.seq - 1) & 0xFF  # pymavlink advanced it past this frame
+            self.sent += 1
+            return time.monotonic_ns()
+
+    # --- the reader thread ---------------------------------------------------------------
+
+    def _run(self) -> None:
+        conn = self._conn
+        fd = getattr(conn, "fd", None)
+        stream = isinstance(conn, mavutil.mavtcp)
+        eof = False
+        while not self._stop.is_set():
+            try:
+                next_ns = self._on_tick(time.monotonic_ns())
+                wait_s = min(SELECT_S, max(0.0, (next_ns - time.monotonic_ns()) * 1e-9))
+                if fd is None or eof:
+                    self._stop.wait(wait_s)
+                    continue
+                readable, _, _ = select.select([fd], [], [], wait_s)
+                if readable and not self._drain() and stream:
+                    eof = True
+                    log.warning("link %s: TCP connection closed by the autopilot", self.name)
+            except Exception:  # noqa: BLE001 - the reader must survive anything a peer sends
+                self._warn.warn("reader", "link %s: reader error", self.name, exc_info=True)
+                self._stop.wait(SELECT_S)
+
+    def _drain(self) -> bool:
+        """Read what is there; returns False when a readable transport gave no bytes."""
+        conn, rx = self._conn, self._rx
+        got = False
+        for _ in range(256):
+            try:
+                data = conn.recv(4096)
+            except OSError as exc:
+                self._warn.warn("recv", "link %s: receive error: %s", self.name, exc)
+                return got
+            if not data:
+                return got
+            got = True
+            now = time.monotonic_ns()
+            for m in rx.parse_buffer(data) or ():
+                self._on_message(m, now)
+            if self._datagrams and reset_parser(rx):
+                self._on_truncated()
+        return got
