@@ -315,15 +315,82 @@ class Wind(_S):
     gust_time_constant_s: Pos
 
 
+class ZenohTls(_S):
+    """zenoh's own TLS (``transport/link/tls``), used on ``tls/`` endpoints. Paths to PEM
+    files; "" = not set."""
+
+    enabled: bool
+    root_ca_certificate: str
+    listen_certificate: str
+    listen_private_key: str
+    connect_certificate: str
+    connect_private_key: str
+    enable_mtls: bool
+
+    def __post_init__(self) -> None:
+        if not self.enabled:
+            return
+        if not self.root_ca_certificate:
+            raise ValueError("root_ca_certificate is required when enabled")
+        for a, b in (("listen_certificate", "listen_private_key"), ("connect_certificate", "connect_private_key")):
+            if bool(getattr(self, a)) != bool(getattr(self, b)):
+                raise ValueError(f"{a} and {b} go together (both set or both empty)")
+        if self.enable_mtls and not self.connect_certificate:
+            raise ValueError("enable_mtls needs connect_certificate/connect_private_key (the client's identity)")
+        for name in ("root_ca_certificate", "listen_certificate", "listen_private_key",
+                     "connect_certificate", "connect_private_key"):
+            _check_file(name, getattr(self, name))
+
+
+def _check_file(key: str, path: str) -> None:
+    if path and not pathlib.Path(path).is_file():
+        raise ValueError(f"{key}: no such file {path!r}")
+
+
+class ZenohSecurity(_S):
+    """Who may join the Zenoh network and what each may publish (zenoh's own usrpwd
+    authentication and access control; see docs/security.md)."""
+
+    mode: Literal["per_run", "usrpwd", "none"]
+    """per_run: ``tandem run``/``tandem sim`` generate fresh credentials into the run
+    folder (the GCS is the hub router that checks them); usrpwd: the files named here;
+    none: no authentication."""
+    credentials_dir: str
+    """usrpwd: folder of ``<user>.password`` files, one per role; each process reads
+    only its own (gcs, ugv, mocap, uav-<name>, viewer)."""
+    dictionary_file: str
+    """usrpwd: ``user:password`` lines the hub checks connections against; only the
+    GCS reads it. "" when an outside router does the checking."""
+    access_control: bool
+    """The hub enforces the standard rules (who may put on which key), by username."""
+    tls: ZenohTls
+
+    def __post_init__(self) -> None:
+        if self.mode == "usrpwd":
+            if not self.credentials_dir:
+                raise ValueError("credentials_dir is required with mode = \"usrpwd\"")
+            if not pathlib.Path(self.credentials_dir).is_dir():
+                raise ValueError(f"credentials_dir: no such folder {self.credentials_dir!r}")
+            _check_file("dictionary_file", self.dictionary_file)
+            if self.access_control and not self.dictionary_file:
+                raise ValueError("access_control needs dictionary_file (rules match the "
+                                 "usernames the hub has authenticated)")
+        elif self.mode == "none" and self.access_control:
+            raise ValueError("access_control needs authentication (mode \"usrpwd\" or \"per_run\")")
+
+
 class Zenoh(_S):
     """Zenoh endpoints. The GCS listens on ``gcs_listen``; every other node listens on
-    ``node_listen`` and connects to ``connect`` (peers then mesh through gossip)."""
+    ``node_listen`` and connects to ``connect`` (peers then mesh through gossip). With
+    per-run credentials every process is a router without listeners except the GCS, the
+    hub, so all traffic crosses the hub's authentication and access control."""
 
-    mode: Literal["peer", "client"]
+    mode: Literal["peer", "client", "router"]
     gcs_listen: list[str]
     node_listen: list[str]
     connect: list[str]
     multicast_scouting: bool
+    security: ZenohSecurity
 
 
 class Mavlink(_S):
