@@ -136,9 +136,6 @@ class Keys:
     def mocap_pose(self, body: str) -> str:
         return f"{self.root}/mocap/{body}/pose"
 
-    def mocap_all(self) -> str:
-        return f"{self.root}/mocap/*/pose"
-
     def drive(self, ugv: str) -> str:
         return f"{self.root}/{ugv}/cmd/drive"
 

@@ -221,10 +221,6 @@ class Station:
             followers={n: f.view for n, f in self.followers.items()},
         )
 
-    @property
-    def cooperative_t0_s(self) -> float | None:
-        return self._coop_t0
-
     def s_reference(self, t_s: float) -> float:
         """Arc length of the time-parameterised UGV reference at ``t_s``."""
         if self._coop_t0 is None:

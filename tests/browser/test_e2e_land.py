@@ -11,21 +11,12 @@ import time
 
 import numpy as np
 import pytest
+from helpers import wait_until
 
 from gcs.config import load_config
 from gcs.adapters.links.mavlink import MavlinkLink
 
 pytestmark = pytest.mark.timeout(240)
-
-
-def wait_until(pred, timeout_s, what, period_s=0.1):
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout_s:
-        v = pred()
-        if v:
-            return v
-        time.sleep(period_s)
-    raise AssertionError(f"timed out after {timeout_s} s waiting for {what}")
 
 
 def viewer_url(log: pathlib.Path) -> str | None:

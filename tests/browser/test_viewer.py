@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 import pytest
+from helpers import wait_until
 
 try:
     from playwright.sync_api import expect
@@ -90,19 +91,9 @@ def test_panel_text_tolerates_missing_keys():
 # --- the page in Chromium ----------------------------------------------------------
 
 
-def _wait(predicate, timeout_s: float, what: str):
-    deadline = time.monotonic() + timeout_s
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.05)
-    pytest.fail(f"timed out after {timeout_s} s waiting for {what}")
-
-
 def _vehicle_region(tools, viewer, feeder, page, t_list):
     """Pixel box (u0, v0, u1, v1) holding the UGV and UAV at the given frame times."""
-    cam = _wait(viewer.client_cameras, 10.0, "the page to report its camera")[-1]
+    cam = wait_until(viewer.client_cameras, 10.0, "the page to report its camera")[-1]
     size = page.viewport_size
     pts = []
     for t in t_list:
@@ -123,7 +114,7 @@ class TestLivePage:
     def test_page_loads_and_websocket_connects(self, live, live_page):
         viewer, _feeder = live
         page = live_page
-        _wait(lambda: viewer.clients >= 1, 10.0, "the page's websocket to connect")
+        wait_until(lambda: viewer.clients >= 1, 10.0, "the page's websocket to connect")
         # The panel's contents only arrive over the websocket.
         expect(page.get_by_role("button", name="Land")).to_be_visible()
         expect(page.get_by_text("Tracking errors (last 30 s)")).to_be_visible()
@@ -164,7 +155,7 @@ class TestLivePage:
         land = page.get_by_role("button", name="Land")
         expect(land).to_be_enabled()
         tools.click_center(page, land)
-        assert _wait(viewer.take_requests, 5.0, "'land' from the Land button") == ["land"]
+        assert wait_until(viewer.take_requests, 5.0, "'land' from the Land button") == ["land"]
 
     def test_update_is_cheap_and_render_thread_is_light(self, live, live_page):
         viewer, feeder = live
@@ -201,9 +192,9 @@ def test_page_opened_mid_run_gets_scene_and_history(live, page, tools):
         red = (214, 69, 65)  # the first series of both charts (UGV lateral, UAV x)
         for i in range(2):
             canvas = charts.nth(i).locator("canvas")
-            _wait(lambda c=canvas: tools.colour_pixels(tools.region_array(page, c), red) > 50, 10.0, f"chart {i}'s history")
+            wait_until(lambda c=canvas: tools.colour_pixels(tools.region_array(page, c), red) > 50, 10.0, f"chart {i}'s history")
         # The UAV's trail: where it was 1.5 s before the pause, drawn in (faded) trail blue.
-        cam = _wait(viewer.client_cameras, 10.0, "the page to report its camera")[-1]
+        cam = wait_until(viewer.client_cameras, 10.0, "the page to report its camera")[-1]
         size = page.viewport_size
         (then_xyz, _q) = next(iter(feeder.frame_at(last.t_s - 1.5).uavs.values()))
         (u, v) = tools.project_to_pixels(cam, np.array([then_xyz]), size["width"], size["height"])[0]

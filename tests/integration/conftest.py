@@ -31,6 +31,8 @@ import threading  # noqa: E402
 import time  # noqa: E402
 import types  # noqa: E402
 from collections.abc import Callable, Mapping, Sequence  # noqa: E402
+
+from helpers import wait_until  # noqa: E402
 from typing import Any  # noqa: E402
 
 import pytest  # noqa: E402
@@ -274,18 +276,6 @@ class MavClient:
                 if left <= 0:
                     return None
                 self._cond.wait(min(left, 0.1))
-
-
-def wait_until(pred: Callable[[], Any], timeout_s: float, period_s: float = 0.02) -> Any:
-    """``pred()`` once truthy, else None after ``timeout_s``."""
-    end = time.monotonic() + timeout_s
-    while True:
-        v = pred()
-        if v:
-            return v
-        if time.monotonic() >= end:
-            return None
-        time.sleep(period_s)
 
 
 _HELPERS = types.SimpleNamespace(

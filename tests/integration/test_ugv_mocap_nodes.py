@@ -7,6 +7,7 @@ import time
 import msgspec
 import numpy as np
 import pytest
+from helpers import wait_until
 import zenoh
 
 from gcs.adapters.bus import Bus, zenoh_settings
@@ -36,16 +37,6 @@ def start_ugv(stack, cfg, path):
                        ready_text=f"ugv {cfg.ugv.name} up")
 
 
-def wait_for(pred, timeout_s, period_s=0.01):
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout_s:
-        v = pred()
-        if v:
-            return v
-        time.sleep(period_s)
-    return None
-
-
 def test_ugv_drives_then_deadman_brakes_when_the_sender_stops(run_cfg, stack):
     cfg, path = run_cfg
     with Bus(zenoh_settings(cfg, role="gcs"), deployment=cfg.deployment.name, node="test") as bus:
@@ -53,7 +44,7 @@ def test_ugv_drives_then_deadman_brakes_when_the_sender_stops(run_cfg, stack):
         k = bus.keys
         state = bus.subscribe(k.ugv_state(cfg.ugv.name), UgvState, depth=64)
         alive = bus.watch_alive()
-        assert wait_for(lambda: cfg.ugv.name in alive.poll(), 10.0)
+        assert wait_until(lambda: cfg.ugv.name in alive.poll(), 10.0)
         pub = bus.publisher(k.drive(cfg.ugv.name), DriveCmd, command=True)
         valid_ms = 200
         t0 = time.monotonic()
@@ -80,7 +71,7 @@ def test_ugv_drops_malformed_and_stale_commands_and_keeps_running(run_cfg, stack
         start_ugv(stack, cfg, path)
         k = bus.keys
         state = bus.subscribe(k.ugv_state(cfg.ugv.name), UgvState, depth=64)
-        assert wait_for(lambda: state.drain(), 10.0)
+        assert wait_until(lambda: state.drain(), 10.0)
         raw = bus.session.declare_publisher(k.drive(cfg.ugv.name))
         enc = zenoh.Encoding(DriveCmd.encoding())
         pub = bus.publisher(k.drive(cfg.ugv.name), DriveCmd, command=True)
@@ -119,7 +110,7 @@ def test_mocap_publishes_poses_at_rate_with_latency(run_cfg, stack):
         start_ugv(stack, cfg, path)
         stack.start("mocap", [sys.executable, "-m", "vehicles_sim", "mocap", "--config", str(path)], ready_text="mocap up")
         poses = bus.subscribe(bus.keys.mocap_pose(cfg.ugv.name), MocapPose, depth=256)
-        assert wait_for(lambda: poses.drain(), 10.0)
+        assert wait_until(lambda: poses.drain(), 10.0)
         got, ages = [], []
         t0 = time.monotonic()
         while time.monotonic() - t0 < 2.0:
@@ -166,7 +157,7 @@ def test_future_stamped_commands_are_rejected_and_the_stops_after_them_honoured(
         k = bus.keys
         state = bus.subscribe(k.ugv_state(name), UgvState, depth=256)
         alive = bus.watch_alive()
-        assert wait_for(lambda: name in alive.poll(), 10.0)
+        assert wait_until(lambda: name in alive.poll(), 10.0)
         pub = bus.publisher(k.drive(name), DriveCmd, command=True)
         seq = 0
 
@@ -210,7 +201,7 @@ def test_a_1khz_flood_of_garbage_does_not_evict_valid_commands(run_cfg, stack):
         k = bus.keys
         state = bus.subscribe(k.ugv_state(name), UgvState, depth=512)
         alive = bus.watch_alive()
-        assert wait_for(lambda: name in alive.poll(), 10.0)
+        assert wait_until(lambda: name in alive.poll(), 10.0)
         pub = bus.publisher(k.drive(name), DriveCmd, command=True)
         raw = bus.session.declare_publisher(k.drive(name), express=True)
         enc = zenoh.Encoding(DriveCmd.encoding())

@@ -61,6 +61,11 @@ OptVec3 = tuple[float | None, float | None, float | None]
 
 OFFBOARD_SETPOINT_TIMEOUT_S = 0.5
 """PX4 leaves OFFBOARD (and refuses to enter it or arm in it) without a setpoint this recent."""
+ATTITUDE_SETPOINT_VALID_S = 0.1
+"""An attitude setpoint is flown this long at most: a stale one (the GCS stalled or
+died mid-stream) is not held until COM_OF_LOSS_T - its thrust may be a descent's -
+but replaced by a hold here (on vision; level on the barometer without it) until the
+stream resumes or the offboard-loss failsafe takes over."""
 VISION_TIMEOUT_S = 0.5
 """A position estimate whose newest vision sample is older than this is invalid."""
 TAKEOFF_TRIGGER_M = 0.2
@@ -251,6 +256,7 @@ class Autopilot:
         self._hold_yaw = 0.0
         self._takeoff_height_m = 0.0
         self._rtl_landing = False
+        self._stale_hold = False
         # Sensors and estimate.
         self.rpy_rad: Vec3 = (0.0, 0.0, 0.0)
         self.rates_radps: Vec3 = (0.0, 0.0, 0.0)
@@ -706,7 +712,18 @@ class Autopilot:
         if nav == Nav.TERMINATION:
             return None
         if nav == Nav.OFFBOARD and self._sp_kind == "attitude":
-            return self._attitude_offboard(dt)
+            if self.t_s - self._sp_t_s <= ATTITUDE_SETPOINT_VALID_S:
+                self._stale_hold = False
+                return self._attitude_offboard(dt)
+            if not self.position_valid:
+                return self._descend(climb_mps=0.0)
+            if not self._stale_hold:
+                # The stream went stale: brake and hold where the vehicle is now.
+                self._stale_hold = True
+                self._hold = list(self.position_m)
+                self._hold_yaw = self.rpy_rad[2]
+                self._ref_active = False
+            nav = Nav.AUTO_LOITER
         if nav == Nav.DESCEND or self.position_m is None:
             return self._descend()
         if not self._ref_active:
@@ -861,14 +878,16 @@ class Autopilot:
             self._idle()
         return AttitudeTarget(roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw, thrust=thrust, yaw_rate_radps=yaw_rate)
 
-    def _descend(self) -> AttitudeTarget | None:
-        """No position: level, hold heading, descend at MPC_LAND_SPEED on the barometer."""
+    def _descend(self, climb_mps: float | None = None) -> AttitudeTarget | None:
+        """No position: level, hold heading, descend at MPC_LAND_SPEED (or climb at
+        ``climb_mps``: 0 holds the height) on the barometer."""
         self.position_target = None
         if self._landed:
             self._idle()
             return None
         hover = self.params["MPC_THR_HOVER"]
-        az = _DESCEND_GAIN_PER_S * (-self.params["MPC_LAND_SPEED"] - self._baro_vz)
+        vz = -self.params["MPC_LAND_SPEED"] if climb_mps is None else climb_mps
+        az = _DESCEND_GAIN_PER_S * (vz - self._baro_vz)
         az = _clip(az, -0.5 * GRAVITY_MPS2, 0.5 * GRAVITY_MPS2)
         thrust = _clip(hover * (GRAVITY_MPS2 + az) / GRAVITY_MPS2, self.params["MPC_THR_MIN"], 1.0)
         return AttitudeTarget(roll_rad=0.0, pitch_rad=0.0, yaw_rad=self._hold_yaw, thrust=thrust)

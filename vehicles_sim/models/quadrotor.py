@@ -158,11 +158,6 @@ class QuadrotorParams:
         return 4.0 * self.thrust_coeff_N_per_radps2 * self.motor_speed_max_radps**2
 
     @property
-    def min_thrust_N(self) -> float:
-        """Collective thrust with all four motors at idle (motor_speed_min_radps)."""
-        return 4.0 * self.thrust_coeff_N_per_radps2 * self.motor_speed_min_radps**2
-
-    @property
     def hover_motor_speed_radps(self) -> float:
         """Equal motor speed whose thrust balances the weight."""
         return math.sqrt(self.weight_N / (4.0 * self.thrust_coeff_N_per_radps2))

@@ -275,11 +275,6 @@ class Path:
         """Total arc length."""
         return self._ss[-1]
 
-    @property
-    def segment_count(self) -> int:
-        """Number of straight segments between the vertices."""
-        return len(self._seg)
-
     def _locate(self, s_m: float) -> tuple[int, float]:
         """Segment index and the fraction along it for arc length s (clamped)."""
         ss = self._ss

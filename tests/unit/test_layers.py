@@ -1,0 +1,64 @@
+"""The layers hold: the pure core imports no adapter, process or simulator, and no
+transport; the simulator's models import no transport. Read from the source (ast), so
+an import inside a function counts too."""
+
+import ast
+import pathlib
+
+import pytest
+
+pytestmark = pytest.mark.unit
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+TRANSPORT = {"zenoh", "pymavlink", "socket", "select", "threading", "subprocess", "viser", "asyncio", "motioncapture"}
+
+
+def _imports(path: pathlib.Path) -> set[str]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            out.add(node.module)
+    return out
+
+
+def _modules(folder: str) -> list[pathlib.Path]:
+    files = sorted((ROOT / folder).rglob("*.py"))
+    assert files, folder
+    return files
+
+
+def _offending(files, forbidden_prefixes) -> list[str]:
+    bad = []
+    for f in files:
+        for mod in _imports(f):
+            if any(mod == p or mod.startswith(p + ".") for p in forbidden_prefixes):
+                bad.append(f"{f.relative_to(ROOT)} imports {mod}")
+    return bad
+
+
+def test_core_imports_no_adapter_process_simulator_or_transport():
+    bad = _offending(_modules("gcs/core"), {"gcs.adapters", "gcs.processes", "gcs.cli", "vehicles_sim", *TRANSPORT})
+    assert bad == []
+
+
+def test_simulator_models_and_autopilot_import_no_transport():
+    files = _modules("vehicles_sim/models") + _modules("vehicles_sim/autopilot")
+    files += [ROOT / "vehicles_sim" / "uav.py", ROOT / "vehicles_sim" / "ugv.py"]
+    bad = _offending(files, {"gcs.processes", "gcs.adapters.bus", "gcs.adapters.links", "vehicles_sim.nodes", *TRANSPORT})
+    assert bad == []
+
+
+def test_gcs_imports_the_simulator_only_in_its_simulate_wiring():
+    allowed = {ROOT / "gcs" / "cli.py", ROOT / "gcs" / "processes" / "bench.py"}
+    files = [f for f in ROOT.joinpath("gcs").rglob("*.py") if f not in allowed]
+    assert _offending(files, {"vehicles_sim"}) == []
+
+
+def test_the_checker_sees_a_violation(tmp_path):
+    """The walk is not vacuous: a core-like module that imports zenoh is reported."""
+    f = tmp_path / "m.py"
+    f.write_text("def f():\n    import zenoh\n    from gcs.adapters.bus import Bus\n")
+    assert sorted(_imports(f)) == ["gcs.adapters.bus", "zenoh"]
