@@ -78,6 +78,8 @@ from vehicles_sim.nodes.mavlink_server import MavlinkServer, Peer, mavlink2  # n
 
 from gcs.core import frames
 from gcs.adapters.trace import Trace
+from gcs.adapters.links.mavlink import codec
+from gcs.adapters.links.mavlink.flavours import px4_custom_mode, px4_main_sub
 from gcs.adapters.links.mavlink.signing import signing_key_from_config
 from gcs.adapters.bus import Bus, zenoh_settings
 from gcs.config import Config, Follower
@@ -152,14 +154,7 @@ _SENSORS = (
 )
 _POSITION_SENSORS = m2.MAV_SYS_STATUS_SENSOR_VISION_POSITION | m2.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
 
-# POSITION_TARGET_TYPEMASK / ATTITUDE_TARGET_TYPEMASK bits.
-_PT_X, _PT_Y, _PT_Z = 1, 2, 4
-_PT_VX, _PT_VY, _PT_VZ = 8, 16, 32
-_PT_AX, _PT_AY, _PT_AZ = 64, 128, 256
-_PT_FORCE = 512
-_PT_YAW, _PT_YAW_RATE = 1024, 2048
-_AT_ROLL_RATE, _AT_PITCH_RATE, _AT_YAW_RATE = 1, 2, 4
-_AT_THRUST, _AT_ATTITUDE = 64, 128
+_AT_ROLL_RATE, _AT_PITCH_RATE = codec.AT_RATE_IGNORE[:2]
 
 # MAVLink FTP (the subset needed to say "no such file").
 _FTP_ACK, _FTP_NAK = 128, 129
@@ -197,15 +192,6 @@ class _Cached:
 
 def _finite(*vs: float) -> bool:
     return all(math.isfinite(v) for v in vs)
-
-
-def _opt3(v: tuple[float, float, float], ignore: tuple[bool, bool, bool]) -> tuple[float | None, float | None, float | None]:
-    return tuple(None if ig else float(x) for x, ig in zip(v, ignore))  # type: ignore[return-value]
-
-
-def _ned_to_enu_opt(v):
-    """A per-axis optional NED vector to ENU (None stays 'not given')."""
-    return (v[1], v[0], None if v[2] is None else -v[2])
 
 
 def _text(s: str) -> bytes:
@@ -408,7 +394,7 @@ class UavNode:
             self.mav_type,
             m2.MAV_AUTOPILOT_PX4,
             self.ap.base_mode,
-            (main << 16) | (sub << 24),
+            px4_custom_mode(main, sub),
             self.ap.system_status,
         )
 
@@ -680,7 +666,7 @@ class UavNode:
             self._counters["not_for_us"] += 1
             return
         if msg.base_mode & m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-            self.ap.set_mode(now, (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF)
+            self.ap.set_mode(now, *px4_main_sub(msg.custom_mode))
 
     # --- parameters
 
@@ -796,27 +782,13 @@ class UavNode:
         if not self._for_us(msg.target_system, msg.target_component):
             self._counters["not_for_us"] += 1
             return
-        mask = msg.type_mask
-        rates_ignore = (bool(mask & _AT_ROLL_RATE), bool(mask & _AT_PITCH_RATE), bool(mask & _AT_YAW_RATE))
-        used = list(v for v, ig in zip((msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate), rates_ignore) if not ig)
-        if not mask & _AT_THRUST:
-            used.append(msg.thrust)
-        if not mask & _AT_ATTITUDE:
-            used.extend(msg.q)
-        if not _finite(*used):
-            self._setpoint_taken(False, now)  # NaN/inf in a field in use: PX4 drops it too
+        try:
+            cmd = codec.decode_attitude_target(msg)
+        except codec.CodecError:  # NaN/inf in a field in use, a zero quaternion: PX4 drops it too
+            self._setpoint_taken(False, now)
             return
-        q = None
-        if not mask & _AT_ATTITUDE:
-            try:
-                q = frames.quat_ned_frd_to_enu_flu(tuple(msg.q))
-            except ValueError:  # a zero quaternion
-                self._setpoint_taken(False, now)
-                return
-        rates = _opt3((msg.body_roll_rate, msg.body_pitch_rate, msg.body_yaw_rate), rates_ignore)
-        rates_flu = (rates[0], None if rates[1] is None else -rates[1], None if rates[2] is None else -rates[2])
-        sp = AttitudeSetpoint(quaternion_wxyz=q, body_rates_radps=rates_flu,
-                              thrust=None if mask & _AT_THRUST else float(msg.thrust))
+        sp = AttitudeSetpoint(quaternion_wxyz=cmd.quaternion_wxyz, body_rates_radps=cmd.body_rates_flu_radps,
+                              thrust=cmd.thrust)
         self._setpoint_taken(self.ap.attitude_setpoint(now, sp), now)
 
     def _on_set_position_target_local_ned(self, peer: Peer, msg, now: float) -> None:
@@ -825,96 +797,48 @@ class UavNode:
         if not self._for_us(msg.target_system, msg.target_component):
             self._counters["not_for_us"] += 1
             return
-        mask = msg.type_mask
-        frame = msg.coordinate_frame
-        if frame not in (m2.MAV_FRAME_LOCAL_NED, m2.MAV_FRAME_BODY_NED, m2.MAV_FRAME_BODY_OFFSET_NED,
-                         m2.MAV_FRAME_LOCAL_OFFSET_NED):
+        try:
+            cmd = codec.decode_position_target(msg)
+        except codec.CodecError:  # a frame PX4 does not take, nothing given, NaN in use
             self._setpoint_taken(False, now)
             return
-        pi = (bool(mask & _PT_X), bool(mask & _PT_Y), bool(mask & _PT_Z))
-        vi = (bool(mask & _PT_VX), bool(mask & _PT_VY), bool(mask & _PT_VZ))
-        ai = (bool(mask & _PT_AX), bool(mask & _PT_AY), bool(mask & _PT_AZ)) if not mask & _PT_FORCE else (True,) * 3
-        p_ned = _opt3((msg.x, msg.y, msg.z), pi)
-        v_ned = _opt3((msg.vx, msg.vy, msg.vz), vi)
-        a_ned = _opt3((msg.afx, msg.afy, msg.afz), ai)
-        yaw = None if mask & _PT_YAW else float(msg.yaw)
-        yaw_rate = None if mask & _PT_YAW_RATE else float(msg.yaw_rate)
-        values = [v for v in (*p_ned, *v_ned, *a_ned, yaw, yaw_rate) if v is not None]
-        if not _finite(*values) or not values:
-            self._setpoint_taken(False, now)
-            return
-        p_enu, v_enu, a_enu = _ned_to_enu_opt(p_ned), _ned_to_enu_opt(v_ned), _ned_to_enu_opt(a_ned)
-        if frame != m2.MAV_FRAME_LOCAL_NED:
-            p_enu, v_enu, a_enu = self._from_body_frame(frame, p_enu, v_enu, a_enu)
-            if p_enu is None:
+        p_enu, v_enu, a_enu = cmd.position_m, cmd.velocity_mps, cmd.accel_mps2
+        if cmd.coordinate_frame != m2.MAV_FRAME_LOCAL_NED:
+            here = self.ap.position_m
+            if here is None:  # body frames need to know where the vehicle is
                 self._setpoint_taken(False, now)
                 return
+            p_enu, v_enu, a_enu = codec.from_body_frame(
+                cmd.coordinate_frame, p_enu, v_enu, a_enu, here_m=here, yaw_rad=self.ap.rpy_rad[2]
+            )
         sp = PositionSetpoint(
             position_m=p_enu,
             velocity_mps=v_enu,
             accel_mps2=a_enu,
-            yaw_rad=None if yaw is None else frames.yaw_ned_to_enu(yaw),
-            yaw_rate_radps=None if yaw_rate is None else -yaw_rate,
+            yaw_rad=cmd.yaw_rad,
+            yaw_rate_radps=cmd.yaw_rate_radps,
         )
         self._setpoint_taken(self.ap.position_setpoint(now, sp), now)
 
-    def _from_body_frame(self, frame, p, v, a):
-        """The other frames PX4 takes, after the caller's NED -> ENU swap (so a body
-        vector arrives as (right, forward, up)): BODY_NED (position absolute as
-        LOCAL_NED, velocity/acceleration along the heading), BODY_OFFSET_NED (all along
-        the heading, position relative to the vehicle), LOCAL_OFFSET_NED (world axes,
-        position relative to the vehicle)."""
-        here = self.ap.position_m
-        if here is None:
-            return None, None, None
-        yaw = self.ap.rpy_rad[2]
-        c, s = math.cos(yaw), math.sin(yaw)
-        along_heading = frame in (m2.MAV_FRAME_BODY_NED, m2.MAV_FRAME_BODY_OFFSET_NED)
-        offset = frame in (m2.MAV_FRAME_BODY_OFFSET_NED, m2.MAV_FRAME_LOCAL_OFFSET_NED)
-
-        def rotate(vec):
-            if vec[0] is None or vec[1] is None:
-                return vec
-            right, fwd = vec[0], vec[1]
-            return (c * fwd + s * right, s * fwd - c * right, vec[2])
-
-        if offset:
-            pr = rotate(p) if along_heading else p
-            p = tuple(None if x is None else x + here[i] for i, x in enumerate(pr))
-        if along_heading:
-            v, a = rotate(v), rotate(a)
-        return p, v, a
-
     # --- vision
 
-    def _vision(self, now: float, usec: int, p_ned, q_ned_frd) -> None:
+    def _vision(self, now: float, msg, decode) -> None:
         try:
-            q = frames.quat_ned_frd_to_enu_flu(q_ned_frd)
-        except ValueError:
+            pose = decode(msg)
+        except codec.CodecError:  # NaN, a zero quaternion, a frame that is no world frame
             self.ap.vision_rejected += 1
             return
-        if not _finite(*p_ned):
-            self.ap.vision_rejected += 1
-            return
-        stamp = usec * 1e-6 if usec > 0 else None
-        self.ap.vision(now, stamp_s=stamp, position_m=frames.ned_to_enu(p_ned), quaternion_wxyz=q)
+        self.ap.vision(now, stamp_s=pose.stamp_s, position_m=pose.position_m, quaternion_wxyz=pose.quaternion_wxyz)
         self._counters["vision"] += 1
 
     def _on_vision_position_estimate(self, peer: Peer, msg, now: float) -> None:
-        if not _finite(msg.roll, msg.pitch, msg.yaw):
-            self.ap.vision_rejected += 1
-            return
-        q = frames.quat_from_euler(msg.roll, msg.pitch, msg.yaw)
-        self._vision(now, msg.usec, (msg.x, msg.y, msg.z), q)
+        self._vision(now, msg, codec.decode_vision_position_estimate)
 
     def _on_odometry(self, peer: Peer, msg, now: float) -> None:
-        if msg.frame_id not in (m2.MAV_FRAME_LOCAL_NED, m2.MAV_FRAME_LOCAL_FRD):
-            self.ap.vision_rejected += 1
-            return
-        self._vision(now, msg.time_usec, (msg.x, msg.y, msg.z), tuple(msg.q))
+        self._vision(now, msg, codec.decode_odometry)
 
     def _on_att_pos_mocap(self, peer: Peer, msg, now: float) -> None:
-        self._vision(now, msg.time_usec, (msg.x, msg.y, msg.z), tuple(msg.q))
+        self._vision(now, msg, codec.decode_att_pos_mocap)
 
     def _on_ignore(self, peer: Peer, msg, now: float) -> None:
         pass
