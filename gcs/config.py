@@ -386,6 +386,10 @@ class Zenoh(_S):
     hub, so all traffic crosses the hub's authentication and access control."""
 
     mode: Literal["peer", "client", "router"]
+    hub: Literal["gcs", "supervisor"]
+    """The process that listens on ``gcs_listen`` (and, with security, holds the
+    dictionary and the rules): the GCS, or ``tandem run``'s own watcher, which outlives
+    the GCS so the vehicles stay connected while they settle after it has gone."""
     gcs_listen: list[str]
     node_listen: list[str]
     connect: list[str]

@@ -14,6 +14,8 @@ Rules it keeps (ARCHITECTURE.md, and zenoh-python's own advice):
   session is open.
 - Sessions open with explicit endpoints and multicast scouting off unless configured:
   nothing binds beyond the configured addresses (127.0.0.1 in the simulated setup).
+- ``[zenoh.security]`` is zenoh's own authentication, access control and TLS, applied
+  by :func:`zenoh_settings` per role (:mod:`gcs.adapters.zenoh_security`).
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from typing import Generic, TypeVar
 import msgspec
 import zenoh
 
-from gcs.adapters import schemas
+from gcs.adapters import schemas, zenoh_security
 from gcs.config import Config
 
 log = logging.getLogger("tandem.bus")
@@ -46,15 +48,35 @@ class ZenohSettings:
     listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
     connect: tuple[str, ...] = ()
     multicast_scouting: bool = False
+    cfg: Config | None = field(default=None, repr=False)
+    """With ``role``: the config whose ``[zenoh.security]`` the session applies."""
+    role: str = ""
+    name: str | None = None
+    """The instance of a role with one user per instance (a UAV); None: the Bus's node."""
 
-    def to_zenoh(self) -> zenoh.Config:
+    def to_zenoh(self, *, node: str | None = None) -> zenoh.Config:
         conf = zenoh.Config()
         # insert_json5 takes JSON text, not Python values.
         conf.insert_json5("mode", json.dumps(self.mode))
         conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
         conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        if self.mode == "router":
+            # The hub may start after the vehicles (tandem run starts them first): keep
+            # retrying, and soon, so a late hub costs ~0.5 s, not zenoh's 4 s backoff.
+            conf.insert_json5("connect/retry", json.dumps({"period_init_ms": 250, "period_max_ms": 500, "period_increase_factor": 2}))
+        for key, value in self._security_options(node):
+            conf.insert_json5(key, value)
         return conf
+
+    def _security_options(self, node: str | None) -> list[tuple[str, str]]:
+        if self.cfg is None or self.cfg.zenoh.security.mode != "usrpwd":
+            return []
+        sec = self.cfg.zenoh.security
+        user = zenoh_security.username(self.role, self.name or node)
+        # Each process reads only its own password file.
+        password = zenoh_security.read_password(sec.credentials_dir, user)
+        return zenoh_security.security_options(self.cfg, role=self.role, user=user, password=password)
 
 
 class _NotifyingQueue:
@@ -169,7 +191,7 @@ class Bus:
         self._entities: list[object] = []
 
     def __enter__(self) -> Bus:
-        self._session = zenoh.open(self.settings.to_zenoh())
+        self._session = zenoh.open(self.settings.to_zenoh(node=self.node))
         try:
             self._token = self._session.liveliness().declare_token(self.keys.alive(self.node))
         except BaseException:
@@ -247,12 +269,18 @@ class Bus:
         return AliveWatch(sub)
 
 
-def zenoh_settings(cfg: Config, *, role: str) -> ZenohSettings:
-    """Session settings of a process: ``role='gcs'`` listens where the others connect;
-    any other role is a vehicle-side node."""
+def zenoh_settings(cfg: Config, *, role: str, name: str | None = None) -> ZenohSettings:
+    """Session settings of a process: the hub (``zenoh.hub``: ``gcs`` or ``supervisor``)
+    listens on ``gcs_listen`` where the others connect; any other role is a node.
+    ``role`` (gcs, ugv, mocap, uav, viewer, supervisor) also picks the process's Zenoh
+    user under ``[zenoh.security]`` (a UAV's user is
+    ``uav-<name>``, ``name`` defaulting to the Bus's node name); only the hub holds the
+    dictionary and the access rules (see :mod:`gcs.adapters.zenoh_security`)."""
     z = cfg.zenoh
-    if role == "gcs":
-        return ZenohSettings(mode=z.mode, listen=tuple(z.gcs_listen), connect=(), multicast_scouting=z.multicast_scouting)
-    return ZenohSettings(
-        mode=z.mode, listen=tuple(z.node_listen), connect=tuple(z.connect), multicast_scouting=z.multicast_scouting
-    )
+    if z.security.mode == "per_run":
+        log.warning("zenoh: security mode per_run but no credentials were provisioned (a process started "
+                    "outside tandem run/sim): this session is unauthenticated")
+    common = dict(mode=z.mode, multicast_scouting=z.multicast_scouting, cfg=cfg, role=role, name=name)
+    if role == z.hub:
+        return ZenohSettings(listen=tuple(z.gcs_listen), connect=(), **common)
+    return ZenohSettings(listen=tuple(z.node_listen), connect=tuple(z.connect), **common)

@@ -35,6 +35,7 @@ import threading
 import time
 from collections.abc import Sequence
 
+from gcs.adapters.zenoh_security import provision_run_credentials
 from gcs.config import Config, config_from_dict, config_to_dict, save_config
 
 _PR_SET_PDEATHSIG = 1
@@ -226,6 +227,8 @@ def run_stack(
 
     out_dir.mkdir(parents=True, exist_ok=True)
     run_cfg = provision_run(resolve_ports(cfg), out_dir)
+    # Per-run Zenoh credentials; the hub is our watcher, which outlives the GCS.
+    run_cfg = provision_run_credentials(run_cfg, out_dir, hub="supervisor")
     cfg_path = save_config(run_cfg, out_dir / "config.toml")
     stop = stop or threading.Event()
     force = getattr(stop, "force", None) or threading.Event()
@@ -341,6 +344,10 @@ def print_metrics(out_dir: pathlib.Path) -> dict | None:
 
 def run_vehicles(cfg_path: pathlib.Path | None, cfg: Config, *, out_dir: pathlib.Path, stop: threading.Event) -> int:
     """``tandem sim``: the simulated vehicles on the config's own endpoints, until stopped."""
+    secured = provision_run_credentials(cfg, out_dir)  # per-run Zenoh credentials: the run's config names them
+    if secured is not cfg:
+        cfg, cfg_path = secured, None
+        print(f"zenoh credentials in {out_dir / 'zenoh'}; a GCS joins with --config {out_dir / 'config.toml'}", flush=True)
     path = cfg_path or save_config(cfg, out_dir / "config.toml")
     with Stack(out_dir) as stack:
         for name, argv, ready_text in vehicle_commands(pathlib.Path(path), cfg):

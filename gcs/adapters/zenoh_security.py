@@ -1,0 +1,184 @@
+"""Who may join the team's Zenoh network and what each process may publish.
+
+Everything here is zenoh's own machinery, configured, not re-implemented:
+
+- ``transport/auth/usrpwd``: a session presents ``user``/``password``; the node that
+  accepts the connection checks them against its ``dictionary_file`` and refuses the
+  link otherwise (no credentials, a wrong password: no connection at all).
+- ``access_control``: rules by authenticated username, enforced by the node that
+  accepted the link, on what it receives from that link (``ingress``).
+- ``transport/link/tls``: TLS / mutual TLS on ``tls/`` endpoints.
+
+Topology with per-run credentials (``[zenoh.security] mode = "per_run"``): one process
+is the hub (``zenoh.hub``: the GCS for ``tandem sim``; ``tandem run``'s watcher, the
+``supervisor``, for ``tandem run``, because it outlives the GCS), a Zenoh *router*
+listening on ``gcs_listen`` with the dictionary and the rules; every other process is
+a router with no listener that connects to the hub. Routers
+route for each other, so every sample between two vehicles crosses the hub, where its
+sender's username is known and its put is judged. (Peers would mesh directly with each
+other, and every peer would then need the whole dictionary to check the others.) Only
+the hub reads the dictionary; each process reads only its own ``<user>.password``.
+
+Users: ``gcs``, ``ugv``, ``mocap``, ``uav-<name>`` per follower; ``viewer`` and
+``supervisor`` may only read.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import secrets
+from typing import Any
+
+from gcs.config import Config, config_from_dict, config_to_dict
+
+ROLES = ("gcs", "ugv", "mocap", "uav", "viewer", "supervisor")
+
+# Everything but data: subscriptions, queries, liveliness. Allowed for every known user
+# in both directions, on the deployment's keys only.
+_META_MESSAGES = [
+    "declare_subscriber",
+    "declare_queryable",
+    "query",
+    "reply",
+    "liveliness_token",
+    "declare_liveliness_subscriber",
+    "liveliness_query",
+]
+_DATA_MESSAGES = ["put", "delete"]
+
+
+def username(role: str, name: str | None = None) -> str:
+    """The Zenoh username of a process: its role, or ``uav-<name>`` for a UAV."""
+    if role not in ROLES:
+        raise ValueError(f"unknown role {role!r} (one of {', '.join(ROLES)})")
+    if role == "uav":
+        if not name:
+            raise ValueError("role 'uav' needs the UAV's name")
+        return f"uav-{name}"
+    return role
+
+
+def usernames(cfg: Config) -> list[str]:
+    return ["gcs", "ugv", "mocap", *(username("uav", f.name) for f in cfg.team.followers), "viewer", "supervisor"]
+
+
+def password_path(credentials_dir: str | pathlib.Path, user: str) -> pathlib.Path:
+    return pathlib.Path(credentials_dir) / f"{user}.password"
+
+
+def read_password(credentials_dir: str | pathlib.Path, user: str) -> str:
+    """One user's password (the file's first line). A missing or empty file is an error
+    that names it: a process must not silently fall back to no authentication."""
+    p = password_path(credentials_dir, user)
+    try:
+        pw = p.read_text(encoding="utf-8").strip()
+    except OSError as exc:
+        raise RuntimeError(f"zenoh credentials for user {user!r}: cannot read {p}: {exc}") from None
+    if not pw:
+        raise RuntimeError(f"zenoh credentials for user {user!r}: {p} is empty")
+    return pw
+
+
+def access_control(cfg: Config) -> dict[str, Any]:
+    """zenoh's ``access_control`` block of the hub: puts are denied unless a rule below
+    allows them for the sender's username; subscriptions and liveliness are allowed on
+    the deployment's keys for every user; everything outside ``tandem/<dep>/**`` is
+    denied."""
+    root = f"tandem/{cfg.deployment.name}"
+    ugv = cfg.ugv.name
+    rules: list[dict[str, Any]] = [
+        {"id": "meta", "permission": "allow", "flows": ["ingress", "egress"], "messages": _META_MESSAGES,
+         "key_exprs": [f"{root}/**"]},
+        # The hub hands every sample it accepted to whoever subscribed: reading is not
+        # what is protected here, injecting is.
+        {"id": "deliver", "permission": "allow", "flows": ["egress"], "messages": _DATA_MESSAGES,
+         "key_exprs": [f"{root}/**"]},
+        {"id": "gcs-put", "permission": "allow", "flows": ["ingress"], "messages": _DATA_MESSAGES,
+         "key_exprs": [f"{root}/*/cmd/**", f"{root}/gcs/**"]},
+        {"id": "mocap-put", "permission": "allow", "flows": ["ingress"], "messages": _DATA_MESSAGES,
+         "key_exprs": [f"{root}/mocap/**"]},
+        {"id": "ugv-put", "permission": "allow", "flows": ["ingress"], "messages": _DATA_MESSAGES,
+         "key_exprs": [f"{root}/{ugv}/state", f"{root}/sim/{ugv}/**"]},
+    ]
+    subjects: list[dict[str, Any]] = [
+        {"id": "everyone", "usernames": usernames(cfg)},
+        {"id": "gcs", "usernames": ["gcs"]},
+        {"id": "mocap", "usernames": ["mocap"]},
+        {"id": "ugv", "usernames": ["ugv"]},
+    ]
+    policies: list[dict[str, Any]] = [
+        {"rules": ["meta", "deliver"], "subjects": ["everyone"]},
+        {"rules": ["gcs-put"], "subjects": ["gcs"]},
+        {"rules": ["mocap-put"], "subjects": ["mocap"]},
+        {"rules": ["ugv-put"], "subjects": ["ugv"]},
+    ]
+    for f in cfg.team.followers:
+        user = username("uav", f.name)
+        rules.append({"id": f"{user}-put", "permission": "allow", "flows": ["ingress"], "messages": _DATA_MESSAGES,
+                      "key_exprs": [f"{root}/sim/{f.name}/**"]})
+        subjects.append({"id": user, "usernames": [user]})
+        policies.append({"rules": [f"{user}-put"], "subjects": [user]})
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
+
+
+def security_options(cfg: Config, *, role: str, user: str, password: str) -> list[tuple[str, str]]:
+    """zenoh config ``(key, JSON text)`` pairs for one process: its credentials, for the
+    hub (``zenoh.hub``) also the dictionary and the rules, and TLS when enabled."""
+    sec = cfg.zenoh.security
+    hub = role == cfg.zenoh.hub
+    out: list[tuple[str, str]] = []
+    if sec.mode != "none" and user:
+        usrpwd: dict[str, str] = {"user": user, "password": password}
+        if hub and sec.dictionary_file:
+            usrpwd["dictionary_file"] = str(pathlib.Path(sec.dictionary_file).resolve())
+        out.append(("transport/auth/usrpwd", json.dumps(usrpwd)))
+        if hub and sec.dictionary_file and sec.access_control:
+            out.append(("access_control", json.dumps(access_control(cfg))))
+    tls = sec.tls
+    if tls.enabled:
+        for key in ("root_ca_certificate", "listen_certificate", "listen_private_key",
+                    "connect_certificate", "connect_private_key"):
+            path = getattr(tls, key)
+            if path:
+                out.append((f"transport/link/tls/{key}", json.dumps(str(pathlib.Path(path).resolve()))))
+        out.append(("transport/link/tls/enable_mtls", json.dumps(tls.enable_mtls)))
+    return out
+
+
+def _write_secret(path: pathlib.Path, text: str) -> None:
+    # Created 0600 from the start (no window in which another user could read it).
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w", encoding="utf-8") as f:
+        f.write(text)
+    os.chmod(path, 0o600)  # an existing file keeps its old mode through O_CREAT
+
+
+def provision_run_credentials(cfg: Config, out_dir: str | pathlib.Path, *, hub: str = "gcs") -> Config:
+    """With ``[zenoh.security] mode = "per_run"``: write fresh random credentials into
+    ``out_dir/zenoh/`` (``dictionary.txt`` for the hub, one ``<user>.password`` per
+    user; folder 0700, files 0600) and return the config that uses them (mode usrpwd,
+    the hub topology: every process a router, only ``hub`` listening). Any other mode:
+    ``cfg`` itself, unchanged (a lab's own files, or no security)."""
+    if cfg.zenoh.security.mode != "per_run":
+        return cfg
+    zdir = pathlib.Path(out_dir).resolve() / "zenoh"
+    zdir.mkdir(parents=True, exist_ok=True)
+    os.chmod(zdir, 0o700)
+    lines = []
+    for user in usernames(cfg):
+        pw = secrets.token_urlsafe(24)  # 192 bits
+        _write_secret(password_path(zdir, user), pw + "\n")
+        lines.append(f"{user}:{pw}\n")
+    dictionary = zdir / "dictionary.txt"
+    _write_secret(dictionary, "".join(lines))
+    d = config_to_dict(cfg)
+    z = d["zenoh"]
+    z["mode"] = "router"
+    z["hub"] = hub
+    z["node_listen"] = []
+    z["security"]["mode"] = "usrpwd"
+    z["security"]["credentials_dir"] = str(zdir)
+    z["security"]["dictionary_file"] = str(dictionary)
+    return config_from_dict(d, source="<run config>")
