@@ -180,16 +180,17 @@ def test_parameter_protocol(node, mav_client):
     t1 = time.monotonic()
     c.send(c.mav.param_request_read_encode(SYSID, 1, b"MPC_LAND_SPEED", -1))
     m = c.wait("PARAM_VALUE", lambda m: m.param_id == "MPC_LAND_SPEED", since=t1)
-    assert m is not None and m.param_value == pytest.approx(0.7)
+    # The config's [sim.uav] params override PX4's default (0.7): the vehicle reports it.
+    assert m is not None and m.param_value == pytest.approx(0.5)
     t2 = time.monotonic()
     c.send(c.mav.param_request_read_encode(SYSID, 1, b"", m.param_index))
     assert c.wait("PARAM_VALUE", lambda x: x.param_index == m.param_index, since=t2).param_id == "MPC_LAND_SPEED"
 
     # Set a float and an int: echoed with the new value, the same index and count.
     t3 = time.monotonic()
-    c.send(c.mav.param_set_encode(SYSID, 1, b"MPC_LAND_SPEED", 0.5, ml.MAV_PARAM_TYPE_REAL32))
+    c.send(c.mav.param_set_encode(SYSID, 1, b"MPC_LAND_SPEED", 0.6, ml.MAV_PARAM_TYPE_REAL32))
     echo = c.wait("PARAM_VALUE", lambda x: x.param_id == "MPC_LAND_SPEED", since=t3)
-    assert echo.param_value == pytest.approx(0.5) and echo.param_index == m.param_index and echo.param_count == n
+    assert echo.param_value == pytest.approx(0.6) and echo.param_index == m.param_index and echo.param_count == n
     wire = struct.unpack("<f", struct.pack("<i", 5))[0]
     t4 = time.monotonic()
     c.send(c.mav.param_set_encode(SYSID, 1, b"COM_OBL_RC_ACT", wire, ml.MAV_PARAM_TYPE_INT32))
@@ -202,7 +203,7 @@ def test_parameter_protocol(node, mav_client):
     assert echo.param_type == ml.MAV_PARAM_TYPE_INT32
     assert struct.unpack("<i", struct.pack("<f", echo.param_value))[0] == 5
     # Restore, so the rest of the module sees the defaults.
-    c.send(c.mav.param_set_encode(SYSID, 1, b"MPC_LAND_SPEED", 0.7, ml.MAV_PARAM_TYPE_REAL32))
+    c.send(c.mav.param_set_encode(SYSID, 1, b"MPC_LAND_SPEED", 0.5, ml.MAV_PARAM_TYPE_REAL32))
     c.send(c.mav.param_set_encode(SYSID, 1, b"COM_OBL_RC_ACT", struct.unpack("<f", struct.pack("<i", 4))[0],
                                   ml.MAV_PARAM_TYPE_INT32))
     # Unknown names: nothing at all comes back (PX4 ignores them).

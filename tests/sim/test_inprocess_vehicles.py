@@ -142,7 +142,7 @@ def test_a_stale_descending_attitude_setpoint_is_not_flown_into_the_ground(cfg):
     failsafe lands it gently. (Before, it flew the descent for COM_OF_LOSS_T, 1 s, and
     hit the ground at 1.7 m/s.)"""
     from gcs.core.control.position import AttitudeTarget
-    from vehicles_sim.autopilot.commander import ATTITUDE_SETPOINT_VALID_S
+    from vehicles_sim.autopilot.types import ATTITUDE_SETPOINT_VALID_S
 
     uav, link, run = _fly_up(cfg)
     hover = uav.ap.params["MPC_THR_HOVER"]

@@ -47,7 +47,11 @@ def test_core_imports_no_adapter_process_simulator_or_transport():
 def test_simulator_models_and_autopilot_import_no_transport():
     files = _modules("vehicles_sim/models") + _modules("vehicles_sim/autopilot")
     files += [ROOT / "vehicles_sim" / "uav.py", ROOT / "vehicles_sim" / "ugv.py"]
-    bad = _offending(files, {"gcs.processes", "gcs.adapters.bus", "gcs.adapters.links", "vehicles_sim.nodes", *TRANSPORT})
+    # The PX4 mode numbers come from the one flavour table (gcs/adapters/links/flavours.py:
+    # tables, no sockets, outside the link's package), which both sides of the wire read.
+    bad = _offending(
+        files, {"gcs.processes", "gcs.adapters.bus", "gcs.adapters.links.mavlink", "vehicles_sim.nodes", *TRANSPORT}
+    )
     assert bad == []
 
 

@@ -17,7 +17,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav2
 
 from gcs.adapters.links.mavlink import codec
 from gcs.adapters.links.mavlink.codec import CodecError
-from gcs.adapters.links.mavlink.flavours import (
+from gcs.adapters.links.flavours import (
     PX4_AUTO_LAND,
     PX4_MAIN_AUTO,
     decode_mode,

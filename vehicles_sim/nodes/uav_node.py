@@ -79,13 +79,13 @@ from vehicles_sim.nodes.mavlink_server import MavlinkServer, Peer, mavlink2  # n
 from gcs.core import frames
 from gcs.adapters.trace import Trace
 from gcs.adapters.links.mavlink import codec
-from gcs.adapters.links.mavlink.flavours import px4_custom_mode, px4_main_sub
+from gcs.adapters.links.flavours import px4_custom_mode, px4_main_sub
 from gcs.adapters.links.mavlink.signing import signing_key_from_config
 from gcs.adapters.bus import Bus, zenoh_settings
 from gcs.config import Config, Follower
 from gcs.processes.runtime import install_stop_signals, load_config_or_exit, ready
 from gcs.adapters.schemas import Truth
-from vehicles_sim.autopilot import commander as ap_mod
+from vehicles_sim.autopilot import types as ap_mod
 from vehicles_sim.autopilot.commander import AttitudeSetpoint, PositionSetpoint, Result
 from vehicles_sim.uav import SimUav, autopilot_params
 from vehicles_sim.autopilot.px4_params import MAV_PARAM_TYPE_INT32, SPECS, ParamError, Params, decode_wire, encode_wire

@@ -21,7 +21,7 @@ os.environ["MAVLINK20"] = "1"
 
 from gcs.adapters.links.mavlink.codec import CodecError
 from gcs.adapters.links.mavlink.commands import MAV_RESULT_NAMES, CommandHandle
-from gcs.adapters.links.mavlink.flavours import (
+from gcs.adapters.links.flavours import (
     ARDUCOPTER_MODES,
     ARDUPILOT_OFFBOARD_MODES,
     PX4_AUTO_SUB_MODES,

@@ -40,7 +40,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.adapters.links.mavlink import codec
 from gcs.adapters.links.mavlink.commands import CommandHandle, Commands, failed
-from gcs.adapters.links.mavlink.flavours import (
+from gcs.adapters.links.flavours import (
     autopilot_flavour,
     decode_mode,
     mode_accepts_setpoints,
