@@ -86,9 +86,26 @@ def cmd_run(args: argparse.Namespace) -> int:
     from gcs.processes.runtime import install_stop_signals
 
     cfg = load_config(args.config)
+    injector = None
+    if args.inject:
+        from gcs.processes.inject import Injector, parse_fault
+
+        injector = Injector([parse_fault(spec, cfg) for spec in args.inject])  # ConfigError: exit 2
     out = args.out or default_run_dir()
-    rc = run_stack(cfg, out_dir=out, duration_s=args.duration, viewer=not args.no_viewer, stop=install_stop_signals())
-    print_metrics(out)
+    try:
+        rc = run_stack(cfg, out_dir=out, duration_s=args.duration, viewer=not args.no_viewer,
+                       stop=install_stop_signals(), on_poll=injector, announce=not args.json)
+    finally:
+        if injector is not None:
+            injector.close()
+    if args.json:
+        path = out / ("faults.json" if injector is not None else "metrics.json")
+        if path.exists():
+            print(path.read_text().strip())
+        else:
+            print(f"tandem run: no {path.name} written ({path})", file=sys.stderr)
+    else:
+        print_metrics(out)
     return rc
 
 
@@ -126,6 +143,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("run", help="start the simulated vehicles and the GCS, run the scenario, print its metrics")
     add_gcs_arguments(p)  # the same options as `tandem gcs`, which it runs
+    p.add_argument("--inject", action="append", default=[], metavar="FAULT@PHASE+S",
+                   help="inject a fault S seconds after the GCS first reports PHASE (repeatable): kill:gcs|mocap|ugv|UAV, "
+                        "freeze:mocap:S, jump:BODY:M, stamp:BODY:+S, forge:drive, disarm:UAV, drop:UAV:S; "
+                        "writes faults.json")
+    p.add_argument("--json", action="store_true", help="print faults.json (with --inject) or metrics.json, nothing else")
     p.set_defaults(func=cmd_run)
 
     p = sub.add_parser("gcs", help="the ground workstation alone, against vehicles already running")

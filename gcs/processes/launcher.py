@@ -230,13 +230,20 @@ def run_stack(
     # Per-run Zenoh credentials; the hub is our watcher, which outlives the GCS.
     run_cfg = provision_run_credentials(run_cfg, out_dir, hub="supervisor")
     cfg_path = save_config(run_cfg, out_dir / "config.toml")
+    gcs_cfg_path = cfg_path
+    if hasattr(on_poll, "setup"):
+        # Fault injection (gcs/processes/inject.py): a relay may stand between the GCS
+        # and a UAV, so the GCS gets a config of its own with that follower at the relay.
+        gcs_cfg = on_poll.setup(run_cfg, out_dir)
+        if gcs_cfg is not run_cfg:
+            gcs_cfg_path = save_config(gcs_cfg, out_dir / "config.gcs.toml")
     stop = stop or threading.Event()
     force = getattr(stop, "force", None) or threading.Event()
     rc = 1
     with Stack(out_dir) as stack, TeamWatch(run_cfg) as watch:
         for name, argv, ready_text in vehicle_commands(cfg_path, run_cfg):
             stack.start(name, argv, ready_text=ready_text)
-        gcs_argv = [sys.executable, "-m", "gcs.cli", "gcs", "--config", str(cfg_path), "--out", str(out_dir)]
+        gcs_argv = [sys.executable, "-m", "gcs.cli", "gcs", "--config", str(gcs_cfg_path), "--out", str(out_dir)]
         if not viewer:
             gcs_argv.append("--no-viewer")
         if duration_s is not None:
@@ -291,6 +298,8 @@ def run_stack(
                 if not force.is_set():
                     print(f"tandem run: vehicles not at rest after {_SETTLE_TIMEOUT_S:.0f} s; stopping them",
                           file=sys.stderr)
+        if hasattr(on_poll, "finish"):
+            on_poll.finish(stack, watch)  # faults.json, measured before the vehicles stop
     dead = [n for n in reported]
     if rc == 0 and dead:
         rc = 1
