@@ -70,12 +70,14 @@ class ZenohSettings:
         return conf
 
     def _security_options(self, node: str | None) -> list[tuple[str, str]]:
-        if self.cfg is None or self.cfg.zenoh.security.mode != "usrpwd":
+        if self.cfg is None:
             return []
         sec = self.cfg.zenoh.security
-        user = zenoh_security.username(self.role, self.name or node)
-        # Each process reads only its own password file.
-        password = zenoh_security.read_password(sec.credentials_dir, user)
+        user = password = ""
+        if sec.mode == "usrpwd":
+            user = zenoh_security.username(self.role, self.name or node)
+            # Each process reads only its own password file.
+            password = zenoh_security.read_password(sec.credentials_dir, user)
         return zenoh_security.security_options(self.cfg, role=self.role, user=user, password=password)
 
 
