@@ -18,6 +18,7 @@ def _add_config(p: argparse.ArgumentParser) -> None:
 
 
 from gcs.core.metrics import metrics_table  # noqa: E402  (re-exported: the CLI's table)
+from gcs.processes.runtime import viewer_overrides  # noqa: E402
 
 
 def add_gcs_arguments(p: argparse.ArgumentParser) -> None:
@@ -25,6 +26,8 @@ def add_gcs_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", type=pathlib.Path, default=None, help="run folder (default runs/<timestamp>)")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     p.add_argument("--no-viewer", action="store_true", help="do not serve the web view")
+    p.add_argument("--viewer-host", default=None, help="address the web view binds (overrides [viewer] host)")
+    p.add_argument("--viewer-port", type=int, default=None, help="port of the web view (overrides [viewer] port)")
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -85,7 +88,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from gcs.adapters.recorder import default_run_dir
     from gcs.processes.runtime import install_stop_signals
 
-    cfg = load_config(args.config)
+    cfg = load_config(args.config, overrides=viewer_overrides(args))
     injector = None
     if args.inject:
         from gcs.processes.inject import Injector, parse_fault
@@ -94,7 +97,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     out = args.out or default_run_dir()
     try:
         rc = run_stack(cfg, out_dir=out, duration_s=args.duration, viewer=not args.no_viewer,
-                       stop=install_stop_signals(), on_poll=injector, announce=not args.json)
+                       stop=install_stop_signals(), on_poll=injector, announce=not args.json,
+                       keep_viewer_port=args.viewer_port is not None)
     finally:
         if injector is not None:
             injector.close()

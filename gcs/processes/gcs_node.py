@@ -25,7 +25,14 @@ from gcs.config import Config
 from gcs.adapters.links.mavlink import MavlinkLink
 from gcs.core.mission import Phase
 from gcs.adapters.recorder import RunRecorder, default_run_dir
-from gcs.processes.runtime import CycleStats, FixedRateLoop, install_stop_signals, load_config_or_exit, ready
+from gcs.processes.runtime import (
+    CycleStats,
+    FixedRateLoop,
+    install_stop_signals,
+    load_config_or_exit,
+    ready,
+    viewer_overrides,
+)
 from gcs.adapters.schemas import GcsStatus, MocapPose
 from gcs.adapters.zenoh_links import ZenohTruth, ZenohUgvLink
 from gcs.processes.driver import PoseSample, StationDriver
@@ -457,7 +464,7 @@ class Gcs:
 
 def cmd_gcs(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    cfg = load_config_or_exit(args.config, prog="tandem gcs")
+    cfg = load_config_or_exit(args.config, prog="tandem gcs", overrides=viewer_overrides(args))
     out = args.out or default_run_dir()
     gcs = Gcs(cfg, out_dir=out, viewer=cfg.viewer.enabled and not args.no_viewer)
     res = gcs.run(stop=install_stop_signals(), duration_s=args.duration)

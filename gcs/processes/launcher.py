@@ -55,7 +55,7 @@ def free_port(kind: str = "tcp") -> int:
         s.close()
 
 
-def resolve_ports(cfg: Config) -> Config:
+def resolve_ports(cfg: Config, *, keep_viewer_port: bool = False) -> Config:
     """The config with a free Zenoh hub port and a free MAVLink port per UAV."""
     d = config_to_dict(cfg)
     hub = f"tcp/127.0.0.1:{free_port('tcp')}"
@@ -64,7 +64,7 @@ def resolve_ports(cfg: Config) -> Config:
     d["zenoh"]["node_listen"] = ["tcp/127.0.0.1:0"]
     for f in d["team"]["followers"]:
         f["mavlink"] = f"udp:127.0.0.1:{free_port('udp')}"
-    if d["viewer"]["host"] in ("127.0.0.1", "localhost", "::1") and d["viewer"]["port"] == 8080:
+    if not keep_viewer_port and d["viewer"]["host"] in ("127.0.0.1", "localhost", "::1") and d["viewer"]["port"] == 8080:
         # The default port may be taken (another run, a notebook): pick a free one; a
         # port the user chose is kept.
         d["viewer"]["port"] = free_port("tcp")
@@ -216,6 +216,7 @@ def run_stack(
     on_started=None,
     announce: bool = True,
     on_poll=None,
+    keep_viewer_port: bool = False,
 ) -> int:
     """``tandem run``: vehicles, then the GCS; returns 0 iff the scenario completed.
 
@@ -226,7 +227,7 @@ def run_stack(
     from gcs.processes.supervisor import TeamWatch
 
     out_dir.mkdir(parents=True, exist_ok=True)
-    run_cfg = provision_run(resolve_ports(cfg), out_dir)
+    run_cfg = provision_run(resolve_ports(cfg, keep_viewer_port=keep_viewer_port), out_dir)
     # Per-run Zenoh credentials; the hub is our watcher, which outlives the GCS.
     run_cfg = provision_run_credentials(run_cfg, out_dir, hub="supervisor")
     cfg_path = save_config(run_cfg, out_dir / "config.toml")
@@ -273,10 +274,13 @@ def run_stack(
                 gcs.interrupt()  # the second signal: the GCS exits now
             for c in stack.dead():
                 if c is not gcs and c.name not in reported:
-                    # The GCS's failsafes act on it (a UAV lands in place, the UGV...):
-                    # the launcher only says so.
+                    # The run is over, but safely: the GCS's own shutdown lands every UAV
+                    # still flying and halts the UGV (its failsafes may already be at it).
                     reported.add(c.name)
                     print(f"tandem run: {c.name} exited with {c.proc.returncode}; see {c.log_path}", file=sys.stderr)
+                    if not asked_stop:
+                        asked_stop = True
+                        gcs.interrupt()
         rc = gcs.reap(30.0)
         if announce:
             _echo_phases(gcs, printed)

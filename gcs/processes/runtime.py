@@ -118,10 +118,10 @@ class FixedRateLoop(CycleStats):
         return {**super().stats(), "overruns": self.overruns}
 
 
-def load_config_or_exit(path: str | pathlib.Path | None, *, prog: str) -> Config:
+def load_config_or_exit(path: str | pathlib.Path | None, *, prog: str, overrides: dict | None = None) -> Config:
     """The config, or exit status 2 with one line naming the file, key and reason."""
     try:
-        return load_config(path)
+        return load_config(path, overrides=overrides)
     except ConfigError as exc:
         print(f"{prog}: config error: {exc}", file=sys.stderr, flush=True)
         raise SystemExit(2) from None
@@ -130,3 +130,13 @@ def load_config_or_exit(path: str | pathlib.Path | None, *, prog: str) -> Config
 def ready(line: str) -> None:
     """The one line a launcher waits for before it starts the next process."""
     print(line, flush=True)
+
+
+def viewer_overrides(args) -> dict:
+    """``--viewer-host`` / ``--viewer-port`` as config overrides (checked like the file's)."""
+    v = {}
+    if getattr(args, "viewer_host", None) is not None:
+        v["host"] = args.viewer_host
+    if getattr(args, "viewer_port", None) is not None:
+        v["port"] = args.viewer_port
+    return {"viewer": v} if v else {}
