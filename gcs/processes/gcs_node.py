@@ -467,5 +467,26 @@ def cmd_gcs(args: argparse.Namespace) -> int:
     cfg = load_config_or_exit(args.config, prog="tandem gcs", overrides=viewer_overrides(args))
     out = args.out or default_run_dir()
     gcs = Gcs(cfg, out_dir=out, viewer=cfg.viewer.enabled and not args.no_viewer)
-    res = gcs.run(stop=install_stop_signals(), duration_s=args.duration)
+    try:
+        res = gcs.run(stop=install_stop_signals(), duration_s=args.duration)
+    except Exception as exc:  # an endpoint that cannot be opened: one line, not a traceback
+        key = _endpoint_key(cfg, str(exc))
+        if key is None:
+            raise
+        print(f"tandem gcs: cannot open {key}: {str(exc).splitlines()[0][:300]}", file=sys.stderr, flush=True)
+        return 2
     return 0 if res.completed else 1
+
+
+def _endpoint_key(cfg: Config, message: str) -> str | None:
+    """The config key behind an endpoint that failed to open (a port in use, an address
+    not on this host), or None for any other error."""
+    if "Address already in use" not in message and "Cannot assign requested address" not in message \
+            and "Can not create a new TCP listener" not in message:
+        return None
+    for ep in cfg.zenoh.gcs_listen:
+        if ep.split("/", 1)[-1] in message:
+            return f"zenoh.gcs_listen {ep}"
+    if f":{cfg.viewer.port}" in message or "viewer" in message.lower():
+        return f"viewer.port {cfg.viewer.port}"
+    return "an endpoint of the config (zenoh.gcs_listen, viewer.port or a follower's mavlink)"
