@@ -231,3 +231,54 @@ def test_tandem_sim_with_run_credentials_a_stranger_moves_nothing(tmp_path):
         sim.join(30.0)
     assert not sim.is_alive()
     assert rc == [0]
+
+
+def _make_certs(d: pathlib.Path) -> dict[str, pathlib.Path]:
+    """A throw-away CA and a server certificate for localhost/127.0.0.1 (openssl CLI)."""
+    import subprocess
+
+    def run(*args: str) -> None:
+        subprocess.run(["openssl", *args], cwd=d, check=True, capture_output=True, timeout=30)
+
+    run("req", "-x509", "-newkey", "rsa:2048", "-nodes", "-keyout", "ca.key", "-out", "ca.pem", "-days", "1",
+        "-subj", "/CN=tandem-test-ca")
+    run("req", "-newkey", "rsa:2048", "-nodes", "-keyout", "srv.key", "-out", "srv.csr", "-subj", "/CN=localhost")
+    (d / "ext.cnf").write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    run("x509", "-req", "-in", "srv.csr", "-CA", "ca.pem", "-CAkey", "ca.key", "-CAcreateserial", "-out", "srv.pem",
+        "-days", "1", "-extfile", "ext.cnf")
+    return {"ca": d / "ca.pem", "cert": d / "srv.pem", "key": d / "srv.key"}
+
+
+@pytest.mark.skipif(__import__("shutil").which("openssl") is None, reason="needs the openssl CLI for test certificates")
+def test_tls_hub_with_run_credentials(tmp_path):
+    """The hub on a tls/ endpoint (what a WiFi link would use): a node with the CA and
+    its credentials gets through; a stranger with the CA but no credentials does not."""
+    from gcs.processes.launcher import free_port
+
+    certs = _make_certs(tmp_path)
+    ep = f"tls/localhost:{free_port('tcp')}"
+    cfg = load_config(overrides={"zenoh": {"gcs_listen": [ep], "connect": [ep], "security": {"tls": {
+        "enabled": True, "root_ca_certificate": str(certs["ca"]), "listen_certificate": str(certs["cert"]),
+        "listen_private_key": str(certs["key"]), "connect_certificate": "", "connect_private_key": "",
+        "enable_mtls": False}}}})
+    cfg = zenoh_security.provision_run_credentials(cfg, tmp_path / "run")
+    key = f"tandem/{cfg.deployment.name}/{cfg.ugv.name}/cmd/drive"
+    with bus(cfg, "gcs") as gcs, bus(cfg, "ugv", cfg.ugv.name) as ugv:
+        got = ugv.subscribe(key, DriveCmd, depth=64)
+        conf = zenoh.Config()
+        conf.insert_json5("mode", '"peer"')
+        conf.insert_json5("listen/endpoints", "[]")
+        conf.insert_json5("connect/endpoints", json.dumps([ep]))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        conf.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(certs["ca"])))
+        with zenoh.open(conf) as stranger:
+            time.sleep(1.0)
+            put_for(stranger, key, drive, 0.5, DriveCmd.encoding())
+        assert got.drain() == []
+        pub = gcs.publisher(key, DriveCmd, command=True)
+
+        def seen():
+            pub.put(DriveCmd(t_ns=time.monotonic_ns(), seq=1, speed_mps=0.0, steer_rad=0.0, valid_for_ms=100))
+            return got.drain()
+
+        assert wait_for(seen, 10.0), "no delivery over TLS with the run's credentials"
