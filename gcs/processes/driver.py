@@ -20,7 +20,7 @@ the Zenoh and MAVLink adapters. What a cycle does is written once, here:
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterable
+from collections.abc import Sequence
 from typing import NamedTuple
 
 from gcs.config import Config
@@ -65,6 +65,7 @@ class StationDriver:
         truth: TruthSource | None = None,
         recorder=None,
         station: Station | None = None,
+        loggers: Sequence = (),
     ) -> None:
         self.cfg = cfg
         self.station = station or Station(cfg)
@@ -72,6 +73,9 @@ class StationDriver:
         self.ugv = ugv
         self.truth = truth
         self.recorder = recorder
+        self.loggers = list(loggers)
+        """Extra run logs (e.g. MCAP): each gets ``cycle(t_s, samples, out, row)`` after
+        every cycle and ``event(ev)`` for every mission event; the caller closes them."""
         self.acc = MetricsAccumulator(self.station.path, formation_params(cfg), source="truth")
         self.position_mode = cfg.mavlink.setpoint_mode == "position"
         # With vision_path "direct" the mocap source feeds each autopilot itself.
@@ -88,7 +92,7 @@ class StationDriver:
 
     # --- the cycle -------------------------------------------------------------------
 
-    def cycle(self, t_s: float, samples: Iterable[PoseSample]) -> StationOutput:
+    def cycle(self, t_s: float, samples: Sequence[PoseSample]) -> StationOutput:
         now_ns = int(round(t_s * 1e9))
         st = self.station
         vision: list[PoseSample] = []
@@ -115,7 +119,10 @@ class StationDriver:
         self._act(out, now_ns)
         for p in vision:
             self.uavs[p.body].send_vision_pose(p.t_ns, p.position_m, p.quaternion_wxyz)
-        self._record(t_s, out)
+        row = self._record(t_s, out)
+        if self.loggers:
+            for lg in self.loggers:
+                lg.cycle(t_s, samples, out, row)
         self.out = out
         return out
 
@@ -141,7 +148,7 @@ class StationDriver:
 
     # --- recording -------------------------------------------------------------------
 
-    def _record(self, t_s: float, out: StationOutput) -> None:
+    def _record(self, t_s: float, out: StationOutput) -> dict | None:
         if self.t_first_active_s is None and out.phase != Phase.PREFLIGHT:
             self.t_first_active_s = t_s
         if self.t_end_s is None and out.phase in (Phase.DONE, Phase.ABORTED):
@@ -152,14 +159,18 @@ class StationDriver:
             self.latest_truth = self.truth.truth()
         if out.phase == Phase.COOPERATIVE:
             self._score(t_s, out)
+        row = self.telemetry_row(t_s, out) if self.recorder is not None or self.loggers else None
         if self.recorder is not None:
-            self.recorder.telemetry(self.telemetry_row(t_s, out))
+            self.recorder.telemetry(row)
+        return row
 
     def event(self, ev: Event) -> None:
         row = {"t_s": round(ev.t_s, 6), "kind": ev.kind, **ev.data}
         self.events.append(row)
         if self.recorder is not None:
             self.recorder.event(ev.t_s, ev.kind, ev.data)
+        for lg in self.loggers:
+            lg.event(ev)
 
     def _score(self, t_s: float, out: StationOutput) -> None:
         """Errors from the simulator's truth when it is there; from mocap otherwise."""
