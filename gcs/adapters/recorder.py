@@ -30,6 +30,16 @@ def dumps(obj: Any) -> str:
     return json.dumps(_clean(obj), separators=(",", ":"), allow_nan=False)
 
 
+def event_row(t_s: float, kind: str, data: dict | None = None) -> dict:
+    """One events.jsonl object: ``t_s`` and ``kind`` are the event's own and always win;
+    a payload key of the same name (a failsafe's entry carries its own ``kind`` and
+    ``t_s``) is kept as ``data_kind`` / ``data_t_s`` rather than overwriting them."""
+    row: dict = {"t_s": round(t_s, 6), "kind": kind}
+    for k, v in (data or {}).items():
+        row[f"data_{k}" if k in ("t_s", "kind") else k] = v
+    return row
+
+
 def default_run_dir(root: str | pathlib.Path = "runs") -> pathlib.Path:
     stamp = time.strftime("%Y%m%d-%H%M%S")
     p = pathlib.Path(root) / stamp
@@ -62,7 +72,7 @@ class RunRecorder:
         self.close()
 
     def event(self, t_s: float, kind: str, data: dict | None = None) -> None:
-        self._events.write(dumps({"t_s": round(t_s, 6), "kind": kind, **(data or {})}) + "\n")
+        self._events.write(dumps(event_row(t_s, kind, data)) + "\n")
         self._events.flush()
 
     def telemetry(self, row: dict) -> None:

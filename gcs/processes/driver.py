@@ -23,6 +23,7 @@ import logging
 from collections.abc import Sequence
 from typing import NamedTuple
 
+from gcs.adapters.recorder import event_row
 from gcs.config import Config
 from gcs.core.frames import euler_from_quat
 from gcs.core.interfaces import DriveCommand, TruthSource, TruthState, UavLink, UgvLink, dispatch
@@ -165,8 +166,7 @@ class StationDriver:
         return row
 
     def event(self, ev: Event) -> None:
-        row = {"t_s": round(ev.t_s, 6), "kind": ev.kind, **ev.data}
-        self.events.append(row)
+        self.events.append(event_row(ev.t_s, ev.kind, ev.data))  # the same object as events.jsonl's
         if self.recorder is not None:
             self.recorder.event(ev.t_s, ev.kind, ev.data)
         for lg in self.loggers:
