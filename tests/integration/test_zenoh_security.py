@@ -187,7 +187,9 @@ def test_tandem_sim_with_run_credentials_a_stranger_moves_nothing(tmp_path):
         run_cfg = load_config(out / "config.toml")
         sec = run_cfg.zenoh.security
         assert sec.mode == "usrpwd" and pathlib.Path(sec.dictionary_file).parent == out.resolve() / "zenoh"
-        assert "password" not in (out / "config.toml").read_text().replace("password_", "").replace(".password", "")
+        text = (out / "config.toml").read_text()
+        for user in zenoh_security.usernames(run_cfg):  # the config names the files, never a password
+            assert zenoh_security.read_password(sec.credentials_dir, user) not in text
         dep, ugv_name = run_cfg.deployment.name, run_cfg.ugv.name
         with bus(run_cfg, "gcs") as gcs:
             k = gcs.keys
