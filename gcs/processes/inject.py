@@ -59,6 +59,8 @@ ON_GROUND_MPS = 0.1
 AT_REST_MPS = 0.03
 CONTACT_WINDOW_S = 0.3
 _DISARM_WAIT_S = 4.0
+_REACTION_WINDOW_S = 5.0
+"""A reaction this long after the fault has ended is not counted as its detection."""
 MAV_STATE_CRITICAL = 5
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 # The observer's MAVLink identity: a second ground station (sysid 250: not the GCS's
@@ -513,6 +515,7 @@ class _Armed:
     pos0: dict[str, tuple[float, float, float] | None] = field(default_factory=dict)
     errors0: int = 0
     phase0: str | None = None
+    last_phase: str | None = None
     detected_t: float | None = None
     detected_by: str | None = None
     worker: _Flood | None = None
@@ -656,7 +659,7 @@ class Injector:
         a.t, a.t_s = now, now - self.t0
         a.pos0 = {n: (self.hist[n][-1][1:4] if self.hist.get(n) else None) for n in watch.uavs}
         a.errors0 = len(watch.status.errors) if watch.status is not None else 0
-        a.phase0 = watch.phase
+        a.phase0 = a.last_phase = watch.phase
         if s.kind == "kill":
             a.notes["signalled"] = self._signal(stack, s.target, signal.SIGKILL)
         elif s.kind == "freeze":
@@ -669,16 +672,21 @@ class Injector:
         print(f"tandem run: injected {s.text} at t = {a.t_s:.2f} s", file=sys.stderr, flush=True)
 
     def _detect(self, a: _Armed, watch) -> None:
+        if time.monotonic() > a.t + a.spec.window_s + _REACTION_WINDOW_S:
+            return  # anything later is not a reaction to this fault (e.g. the mission's end)
         st = watch.status
         if st is not None and watch.status_t_s > a.t:
             if len(st.errors) > a.errors0:
                 a.detected_t, a.detected_by = watch.status_t_s, f"gcs:{st.errors[a.errors0]}"
                 return
-            if st.phase in (Phase.LANDING.value, Phase.ABORTED.value) and a.phase0 not in (
+            # Landing straight from a flying phase (the mission's own end goes through
+            # STOP first) is the GCS reacting, even before it names a failsafe.
+            if st.phase in (Phase.LANDING.value, Phase.ABORTED.value) and a.last_phase not in (
                 Phase.LANDING.value, Phase.ABORTED.value, Phase.STOP.value
             ):
                 a.detected_t, a.detected_by = watch.status_t_s, f"gcs:{st.phase}"
                 return
+            a.last_phase = st.phase
         for name, obs in self.observers.items():
             for t, _armed, status, _mode in obs.beats[-3:]:
                 if t > a.t and status == MAV_STATE_CRITICAL:
@@ -709,7 +717,9 @@ class Injector:
         ugv = [p for p in self.hist.get(cfg.ugv.name, []) if p[0] >= t]
         ugv_ended = not ugv or ugv[-1][0] < end - 0.5
         moving = [i for i, p in enumerate(ugv) if p[4] >= AT_REST_MPS]
-        if not moving:
+        if not ugv:
+            rest = None  # no truth after the fault: its process is gone
+        elif not moving:
             rest = 0.0
         elif moving[-1] + 1 < len(ugv) and not ugv_ended:
             rest = ugv[moving[-1] + 1][0] - t
