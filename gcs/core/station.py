@@ -207,7 +207,7 @@ class Station:
         setpoints: dict[str, AttitudeTarget | None] = {}
         requests: list[Request] = []
         for name, f in self.followers.items():
-            setpoints[name] = self._uav_control(t_s, phase, f, ests[name], leader)
+            setpoints[name] = self._uav_control(t_s, phase, f, ests[name], leader, uavs.get(name))
             requests.extend(self._requests(t_s, phase, f, uavs.get(name)))
         return StationOutput(
             t_s=t_s,
@@ -363,7 +363,7 @@ class Station:
         return ref
 
     def _uav_control(
-        self, t_s: float, phase: Phase, f: _Follower, e: BodyEstimate, leader: BodyEstimate
+        self, t_s: float, phase: Phase, f: _Follower, e: BodyEstimate, leader: BodyEstimate, st: UavStatus | None = None
     ) -> AttitudeTarget | None:
         f.view.formation = None
         if phase == Phase.PREFLIGHT:
@@ -421,7 +421,10 @@ class Station:
             )
         else:  # LANDING
             land = f.land_xyz or hover
-            if e.position_m[2] < 0.03:
+            if st is not None and st.landed:
+                # The autopilot's land detector says it is down: motors to idle, then
+                # the disarm request. Not the estimate's height: cutting thrust a few cm
+                # up lets the UAV fall the rest (0.8 m/s from 3 cm).
                 f.view.reference = None
                 f.view.setpoint = idle
                 return idle
