@@ -98,7 +98,9 @@ class FlightControl:
             target = list(hold)
             yaw_t = self._hold_yaw
             vup = p["MPC_TKO_SPEED"]
-            if not self._landed and self._ref_pos[2] >= hold[2] - 1e-6 and self.position_m[2] > hold[2] - 0.1:
+            # The shaped reference nears its target exponentially: within 2 cm is there
+            # (1e-6 took ~7 s for a 1 m climb that was flown in ~2 s).
+            if not self._landed and self._ref_pos[2] >= hold[2] - 0.02 and self.position_m[2] > hold[2] - 0.1:
                 self._user_nav = Nav.AUTO_LOITER
                 self._event(Severity.INFO, "Takeoff complete, holding")
         elif nav == Nav.AUTO_LAND or (nav == Nav.AUTO_RTL and self._rtl_landing):
