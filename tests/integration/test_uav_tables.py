@@ -128,7 +128,7 @@ def test_setpoint_reports_read_back_as_the_targets_flown(wired):
 
 
 def test_command_table_dispatch_acks_and_retries(wired):
-    node, server, peer, client = wired
+    node, _server, peer, client = wired
     enc, now = client.mav, time.monotonic()
 
     def command(cmd: int, *params: float, confirmation: int = 0):
