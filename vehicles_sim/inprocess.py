@@ -169,16 +169,20 @@ def simulate(
             for i, f in enumerate(cfg.team.followers)}
     links = {name: InProcessUav(u) for name, u in uavs.items()}
     recorder = None
+    loggers: list = []
     if out_dir is not None:
+        from gcs.adapters.mcap_log import run_loggers
         from gcs.adapters.recorder import RunRecorder
 
         recorder = RunRecorder(out_dir)
+        loggers = run_loggers(out_dir, cfg)  # run.mcap (off with TANDEM_MCAP=0)
     driver = StationDriver(
         cfg,
         uavs=links,
         ugv=InProcessUgv(ugv, valid_for_ms=cfg.ugv.command_valid_for_ms),
         truth=InProcessTruth(cfg.ugv.name, ugv, uavs),
         recorder=recorder,
+        loggers=loggers,
     )
     station = driver.station
     mocap = MocapModel(mocap_params(cfg), rng=np.random.default_rng(ss_mocap))
@@ -250,5 +254,7 @@ def simulate(
         }
         return SimResult(metrics, driver.events, driver.completed, driver.acc, station, counters, uavs, ugv)
     finally:
+        for lg in loggers:
+            lg.close()
         if recorder is not None:
             recorder.close()

@@ -24,6 +24,7 @@ from gcs.adapters.bus import Bus, zenoh_settings
 from gcs.config import Config
 from gcs.adapters.links.mavlink import MavlinkLink
 from gcs.core.mission import Phase
+from gcs.adapters.mcap_log import run_loggers
 from gcs.adapters.recorder import RunRecorder, default_run_dir
 from gcs.processes.runtime import (
     CycleStats,
@@ -166,6 +167,7 @@ class Gcs:
         t_shutdown: float | None = None
         t = time.monotonic()
         driver: StationDriver | None = None
+        run_logs: list = []  # run.mcap (gcs.adapters.mcap_log), closed in the finally
         try:
             with Bus(zenoh_settings(cfg, role="gcs"), deployment=cfg.deployment.name, node="gcs") as bus:
                 k = bus.keys
@@ -194,10 +196,13 @@ class Gcs:
                         command_timeout_s=cfg.mavlink.command_timeout_s,
                         command_retries=cfg.mavlink.command_retries,
                         name=f.name,
+                        tlog_path=self.out_dir / f"{f.name}.tlog",
                     )
                     links[f.name] = link.__enter__()
+                run_logs = run_loggers(self.out_dir, cfg, planned=self.station.path, background=True)
                 self.driver = driver = StationDriver(
-                    cfg, uavs=links, ugv=ugv_link, truth=ZenohTruth(bus), recorder=rec, station=self.station
+                    cfg, uavs=links, ugv=ugv_link, truth=ZenohTruth(bus), recorder=rec, station=self.station,
+                    loggers=run_logs,
                 )
                 if self.viewer_enabled:
                     self._start_viewer(rec)
@@ -333,6 +338,8 @@ class Gcs:
                                                "stop_reason": self._final_reason()})
             else:
                 metrics = {}
+            for lg in run_logs:
+                lg.close()
             rec.close()
         return GcsResult(self.station.mission.completed, metrics, self.out_dir, stats, counters)
 
