@@ -72,6 +72,8 @@ class MavlinkLink:
 
     ``url``: see :mod:`gcs.adapters.links.url` (``udp:H:P``: the autopilot listens at
     H:P; ``udpin:H:P``: we listen; ``tcp:H:P``; ``serial:/dev/ttyX:BAUD``).
+    ``tlog_path``: write a MAVLink telemetry log (``.tlog``) of every frame received
+    and sent (:class:`~gcs.adapters.links.mavlink.transport.Tlog`).
     """
 
     def __init__(
@@ -87,6 +89,7 @@ class MavlinkLink:
         command_timeout_s: float = 0.5,
         command_retries: int = 3,
         name: str = "",
+        tlog_path: str | os.PathLike | None = None,
     ) -> None:
         if not 1 <= target_system <= 255:
             raise ValueError(f"target_system {target_system} outside 1..255")
@@ -117,6 +120,7 @@ class MavlinkLink:
             on_tick=self._tick,
             on_truncated=self._on_truncated,
             warn=self._log,
+            tlog_path=tlog_path,  # every frame in and out, QGroundControl/MAVExplorer's format
         )
         self.commands = Commands(
             target_system=target_system,

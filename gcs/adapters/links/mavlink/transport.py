@@ -8,6 +8,9 @@ owner's timers: heartbeat, command retries), which returns when it wants to run 
 
 All sends share one lock: pymavlink's sender (sequence number, signing timestamp) is
 not thread-safe. No lock is held across a blocking call.
+
+With ``tlog_path`` every frame received and sent is also appended to a telemetry log
+(:class:`Tlog`), the format QGroundControl, MAVProxy and MAVExplorer open.
 """
 
 from __future__ import annotations
@@ -18,7 +21,9 @@ os.environ["MAVLINK20"] = "1"
 
 import logging
 import math
+import pathlib
 import select
+import struct
 import threading
 import time
 from collections.abc import Callable
@@ -59,12 +64,58 @@ class RateLimitedLog:
         return True
 
 
+class Tlog:
+    """A MAVLink telemetry log (``.tlog``): each frame's bytes as on the wire (signature
+    included), prefixed by the 8-byte big-endian UNIX time in microseconds, the format
+    pymavlink's ``mavlogfile`` reads. Written from the reader thread and the senders
+    (one lock), flushed at least every ``flush_every_s`` so a SIGKILL loses at most that.
+    """
+
+    def __init__(self, path: str | pathlib.Path, *, flush_every_s: float = 0.5) -> None:
+        self.path = pathlib.Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._f = open(self.path, "ab")
+        self._lock = threading.Lock()
+        self._flush_every_ns = int(flush_every_s * 1e9)
+        self._next_flush_ns = time.monotonic_ns() + self._flush_every_ns
+        self.frames = 0
+
+    def write(self, frame: bytes | None) -> None:
+        if not frame:
+            return
+        stamp = struct.pack(">Q", time.time_ns() // 1000)
+        with self._lock:
+            if self._f.closed:
+                return
+            self._f.write(stamp + bytes(frame))
+            self.frames += 1
+            now = time.monotonic_ns()
+            if now >= self._next_flush_ns:
+                self._next_flush_ns = now + self._flush_every_ns
+                self._f.flush()
+
+    def tick(self, now_ns: int) -> None:
+        """Flush what waits when no frame came for a while (the reader calls it)."""
+        if now_ns < self._next_flush_ns:
+            return
+        with self._lock:
+            if not self._f.closed:
+                self._next_flush_ns = now_ns + self._flush_every_ns
+                self._f.flush()
+
+    def close(self) -> None:
+        with self._lock:
+            if not self._f.closed:
+                self._f.close()
+
+
 class Transport:
     """One pymavlink connection with its reader thread; ``open``/``close`` or ``with``.
 
     ``on_message(msg, rx_ns)`` runs on the reader thread for every parsed frame,
     BAD_DATA included; ``on_truncated()`` when a UDP datagram ended in a partial frame;
-    ``on_tick(now_ns) -> next_ns`` before every wait.
+    ``on_tick(now_ns) -> next_ns`` before every wait. ``tlog_path``: also log every
+    frame received and sent there (:class:`Tlog`).
     """
 
     def __init__(
@@ -79,6 +130,7 @@ class Transport:
         on_tick: Callable[[int], int],
         on_truncated: Callable[[], None],
         warn: RateLimitedLog,
+        tlog_path: str | pathlib.Path | None = None,
     ) -> None:
         self.url = url if isinstance(url, MavlinkUrl) else parse_mavlink_url(url)
         self.name = name
@@ -102,6 +154,8 @@ class Transport:
         self.last_tx_seq = 0
         """The MAVLink seq of the newest frame sent (for tracing)."""
         self.sent = 0
+        self.tlog_path = pathlib.Path(tlog_path) if tlog_path is not None else None
+        self._tlog: Tlog | None = None
 
     @property
     def running(self) -> bool:
@@ -124,6 +178,8 @@ class Transport:
                 enable_signing(rx, self.guard, link_id=0, sign_outgoing=False)
             self._conn, self.tx, self._rx = conn, tx, rx
             self._datagrams = isinstance(conn, mavutil.mavudp)
+            if self.tlog_path is not None:
+                self._tlog = Tlog(self.tlog_path)
             self._stop.clear()
             self._thread = threading.Thread(target=self._run, name=f"mavlink-{self.name}", daemon=True)
             self._thread.start()
@@ -131,6 +187,8 @@ class Transport:
             self._thread = None
             self._conn = None
             conn.close()
+            if self._tlog is not None:
+                self._tlog.close()
             raise
 
     def close(self) -> None:
@@ -147,6 +205,8 @@ class Transport:
                 self._conn.close()
             except OSError:
                 pass
+            if self._tlog is not None:
+                self._tlog.close()
 
     @property
     def closed(self) -> bool:
@@ -175,6 +235,8 @@ class Transport:
                 return 0
             stamp_outgoing(tx)
             tx.send(msg)
+            if self._tlog is not None:
+                self._tlog.write(msg.get_msgbuf())  # the bytes just sent, signature included
             self.last_tx_seq = (tx.seq - 1) & 0xFF  # pymavlink advanced it past this frame
             self.sent += 1
             return time.monotonic_ns()
@@ -188,7 +250,10 @@ class Transport:
         eof = False
         while not self._stop.is_set():
             try:
-                next_ns = self._on_tick(time.monotonic_ns())
+                now_ns = time.monotonic_ns()
+                next_ns = self._on_tick(now_ns)
+                if self._tlog is not None:
+                    self._tlog.tick(now_ns)
                 wait_s = min(SELECT_S, max(0.0, (next_ns - time.monotonic_ns()) * 1e-9))
                 if fd is None or eof:
                     self._stop.wait(wait_s)
@@ -215,7 +280,10 @@ class Transport:
                 return got
             got = True
             now = time.monotonic_ns()
+            tlog = self._tlog
             for m in rx.parse_buffer(data) or ():
+                if tlog is not None and m.get_type() != "BAD_DATA":
+                    tlog.write(m.get_msgbuf())
                 self._on_message(m, now)
             if self._datagrams and reset_parser(rx):
                 self._on_truncated()
