@@ -123,6 +123,26 @@ def cmd_sim(args: argparse.Namespace) -> int:
     return run_vehicles(args.config, cfg, out_dir=out, stop=install_stop_signals())
 
 
+def cmd_report(args: argparse.Namespace) -> int:
+    """Redraw RUN_DIR/report.png and print its metrics table (gcs/adapters/report.py)."""
+    from gcs.adapters.report import render_run
+
+    run_dir = args.run_dir
+    if not (run_dir / "telemetry.jsonl").exists():
+        print(f"tandem report: {run_dir}: no telemetry.jsonl (not a run folder)", file=sys.stderr)
+        return 2
+    # The run's own config (tandem run writes config.toml) draws its path; else --config.
+    own = run_dir / "config.toml"
+    cfg = load_config(args.config if args.config is not None or not own.exists() else own)
+    png, metrics = render_run(run_dir, cfg)
+    if metrics:
+        print(metrics_table(metrics))
+    else:
+        print(f"tandem report: {run_dir}: no metrics.json (the run did not finish); drew the telemetry only")
+    print(f"report: {png}")
+    return 0
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from gcs.processes.bench import cmd_bench as run
 
@@ -164,6 +184,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="fewer repetitions (noisier)")
     p.add_argument("--no-stack", action="store_true", help="skip the figures that need the distributed stack")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("report", help="redraw RUN_DIR/report.png (Figs. 8-11) and print the metrics table")
+    p.add_argument("run_dir", type=pathlib.Path, metavar="RUN_DIR", help="a run folder (tandem run or simulate --out)")
+    p.add_argument("--config", type=pathlib.Path, default=None,
+                   help="config for the planned path when RUN_DIR has no config.toml (default: config/default.toml)")
+    p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("sim", help="start the simulated vehicles (UGV, mocap, UAV autopilots) and wait")
     _add_config(p)
