@@ -178,7 +178,9 @@ def format_report(doc: dict) -> str:
         t = f"{tgt[0]} {tgt[1]:g} {unit}  {ok}" if tgt else ""
         lines.append(f"{key:<32}{v:>12.3f}  {t}")
     if "gcs_loop_us" in doc:
-        for k in ("no_viewer", "viewer"):
+        for k in ("no_viewer", "no_viewer_mcap_off", "viewer"):
+            if k not in doc["gcs_loop_us"]:
+                continue
             d = doc["gcs_loop_us"][k]
             lines.append(f"{'gcs_loop_us (stack, ' + k + ')':<32}{d['p50']:>12.1f}  p50, p99 {d['p99']:.1f} us")
         by = doc["mocap_to_setpoint_ms"].get("by_vehicle", {})

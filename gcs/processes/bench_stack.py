@@ -106,13 +106,17 @@ def latencies_ms(trace: dict[str, list[list]], *, ugv: str, uavs: list[str]) -> 
     return out
 
 
-def run_traced(cfg: Config, *, viewer: bool, duration_s: float | None = None) -> tuple[float, dict, pathlib.Path]:
-    """One ``tandem run`` with tracing; returns (stack CPU %, trace, run folder)."""
+def run_traced(cfg: Config, *, viewer: bool, duration_s: float | None = None,
+               mcap: bool = True) -> tuple[float, dict, pathlib.Path]:
+    """One ``tandem run`` with tracing; returns (stack CPU %, trace, run folder).
+    ``mcap=False`` runs it with ``TANDEM_MCAP=0`` (no run.mcap: the recording's cost)."""
     tmp = pathlib.Path(tempfile.mkdtemp(prefix="tandem-bench-"))
     trace_dir = tmp / "trace"
     sampler = CpuSampler()
     old = os.environ.get(TRACE_ENV)
     os.environ[TRACE_ENV] = str(trace_dir)
+    old_mcap = os.environ.get("TANDEM_MCAP")
+    os.environ["TANDEM_MCAP"] = "1" if mcap else "0"
 
     def started(stack) -> None:
         sampler.pids.update(stack.pids())
@@ -125,6 +129,10 @@ def run_traced(cfg: Config, *, viewer: bool, duration_s: float | None = None) ->
             os.environ.pop(TRACE_ENV, None)
         else:
             os.environ[TRACE_ENV] = old
+        if old_mcap is None:
+            os.environ.pop("TANDEM_MCAP", None)
+        else:
+            os.environ["TANDEM_MCAP"] = old_mcap
     cpu = sampler.stop() if sampler._t0 else float("nan")
     if rc != 0:
         raise RuntimeError(f"tandem run exited {rc}; see {tmp / 'run' / 'logs'}")
@@ -134,7 +142,7 @@ def run_traced(cfg: Config, *, viewer: bool, duration_s: float | None = None) ->
 def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
     runs = 1 if quick else 2
     cpu_nv, cpu_v, lat_all = [], [], []
-    loop_nv, loop_v = [], []
+    loop_nv, loop_v, loop_off = [], [], []
     per_vehicle: dict[str, list[float]] = {}
     uavs = [f.name for f in cfg.team.followers]
     for _ in range(runs):
@@ -145,6 +153,9 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
         for k, v in lat.items():
             per_vehicle.setdefault(k, []).extend(v)
             lat_all.extend(v)
+        # The same run without run.mcap, interleaved so both see the same machine load.
+        _, _, run = run_traced(cfg, viewer=False, mcap=False)
+        loop_off.append(_gcs_loop(run))
     try:
         import gcs.adapters.viewer  # noqa: F401
 
@@ -170,6 +181,8 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
         "gcs_loop_us": {
             "no_viewer": _median_of(loop_nv),
             "viewer": _median_of(loop_v),
+            # no_viewer is with run.mcap; this is the same run with TANDEM_MCAP=0.
+            "no_viewer_mcap_off": _median_of(loop_off),
         },
     }
 
