@@ -49,6 +49,8 @@ import threading
 from collections.abc import Sequence
 
 import msgspec
+from mcap.data_stream import RecordBuilder
+from mcap.records import DataEnd, Footer
 from mcap.writer import CompressionType, Writer
 
 from gcs.config import Config
@@ -70,6 +72,8 @@ UGV_BOX_M = (0.43, 0.19, 0.18)
 """QCar-sized body box (length, width, height), drawn ahead of the rear-axle pose."""
 
 _enc = msgspec.json.Encoder()
+MCAP0_MAGIC = b"\x89MCAP0\r\n"
+"""The magic that opens and closes every MCAP file (the MCAP specification)."""
 
 
 def mcap_enabled() -> bool:
@@ -172,15 +176,31 @@ def _finite(values: Sequence[float]) -> bool:
 _IDENT = (1.0, 0.0, 0.0, 0.0)
 
 
+def _provisional_tail() -> bytes:
+    """DataEnd + a Footer with no summary + the closing magic: what makes the bytes
+    written so far a complete MCAP file. Readers that seek (``make_reader`` on a file)
+    need a footer; with ``summary_start`` 0 they read the data section linearly."""
+    b = RecordBuilder()
+    DataEnd(data_section_crc=0).write(b)
+    Footer(summary_start=0, summary_offset_start=0, summary_crc=0).write(b)
+    return bytes(b.end()) + MCAP0_MAGIC
+
+
 class _AppendFile:
     """The writer's output stream: bytes gather in memory and reach the file in one
-    ``os.write`` per :meth:`flush`, so a process killed between flushes leaves a file
-    that ends where a flush ended (whole records), never in the middle of a chunk."""
+    ``os.pwrite`` per :meth:`flush`, each followed by a provisional tail (DataEnd,
+    footer, magic) that the next flush overwrites. A process killed at any moment
+    leaves a file that ends where a flush ended, closed by that tail: a valid MCAP
+    file without a summary, never one cut in the middle of a chunk."""
+
+    _TAIL = _provisional_tail()
 
     def __init__(self, path: pathlib.Path) -> None:
         self._fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
         self._buf = bytearray()
         self._pos = 0
+        self.final = False
+        """Set before the writer's own summary and footer: no provisional tail after them."""
 
     def write(self, data) -> int:
         self._buf += data
@@ -193,12 +213,19 @@ class _AppendFile:
         return False
 
     def flush(self) -> None:
-        view = memoryview(self._buf)
+        if not self._buf and self._pos:
+            return  # nothing new: the tail written last time still closes the file
+        payload = bytes(self._buf) if self.final else bytes(self._buf) + self._TAIL
+        view, at = memoryview(payload), self._pos
         while view:
-            n = os.write(self._fd, view)
-            view = view[n:]
+            n = os.pwrite(self._fd, view, at)
+            view, at = view[n:], at + n
         self._pos += len(self._buf)
         self._buf = bytearray()
+        if self.final:
+            # The final tail (summary, footer) is never shorter than the provisional one,
+            # but cut the file at its end in any case.
+            os.ftruncate(self._fd, self._pos)
 
     def close(self) -> None:
         if self._fd >= 0:
@@ -237,6 +264,7 @@ class McapLog:
         # LZ4: cheap on the loop (zstd costs more CPU per chunk for little gain here).
         self._w = Writer(self._file, chunk_size=CHUNK_SIZE_B, compression=CompressionType.LZ4)
         self._w.start(profile="", library="tandem")
+        self._file.flush()  # the header (and a closing tail) on disk before the first cycle
         self._schema_ids: dict[str, int] = {}
         self._channels: dict[str, int] = {}
         self._seq: dict[int, int] = {}
@@ -394,6 +422,7 @@ class McapLog:
                 if self._thread.is_alive():
                     log.error("run.mcap: writer thread did not finish within 10 s")
                     return  # never write from two threads; what was flushed stays readable
+            self._file.final = True
             self._w.finish()
         finally:
             if self._thread is None or not self._thread.is_alive():

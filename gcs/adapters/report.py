@@ -47,6 +47,20 @@ def _finish(ax, title: str, ylabel: str, *, xlabel: str = "t [s]", ncol: int = 1
 
 def write_report(path_out: str | pathlib.Path, *, path: Path, series: Series, metrics: dict) -> pathlib.Path:
     """Draw report.png from a run's series (one row per cooperative-phase cycle)."""
+    fig = draw_report(path=path, series=series, metrics=metrics)
+    out = pathlib.Path(path_out)
+    try:
+        fig.savefig(out, dpi=DPI)
+    finally:
+        plt.close(fig)
+    return out
+
+
+DPI = 90
+
+
+def draw_report(*, path: Path, series: Series, metrics: dict):
+    """The report's matplotlib Figure (the caller saves and closes it)."""
     fig = plt.figure(figsize=(16, 13), layout="constrained")
     gs = fig.add_gridspec(3, 3)
     t = np.asarray(series.t_s, dtype=float)
@@ -135,11 +149,7 @@ def write_report(path_out: str | pathlib.Path, *, path: Path, series: Series, me
     ax.set_title("Metrics (cooperative phase)", fontsize=10)
     ax.text(0.0, 1.0, _table_text(metrics), va="top", ha="left", family="monospace", fontsize=8.5,
             transform=ax.transAxes)
-
-    out = pathlib.Path(path_out)
-    fig.savefig(out, dpi=90)
-    plt.close(fig)
-    return out
+    return fig
 
 
 def _table_text(metrics: dict) -> str:
