@@ -379,6 +379,162 @@ def colour_pixels(img: np.ndarray, rgb: tuple[int, int, int], *, tol: int = 40) 
     return int((np.abs(img.astype(int) - np.asarray(rgb)).max(axis=2) <= tol).sum())
 
 
+# --- the live charts, read through the page ----------------------------------------
+
+_CHARTS_JS = """() => {
+  const reg = (window.__viserTestpoints || {}).uplots || {};
+  return Object.values(reg).map(({chart}) => ({
+    title: chart.root.querySelector('.u-title')?.textContent ?? '',
+    rows: chart.data[0].length,
+    finite_rows: chart.data[0].filter((_, i) => chart.data.every(col => Number.isFinite(col[i]))).length,
+    x_min: chart.scales.x.min, x_max: chart.scales.x.max,
+    t_last: chart.data[0].length ? chart.data[0][chart.data[0].length - 1] : null,
+  }));
+}"""
+
+
+def chart_state(page: Any) -> dict[str, dict[str, Any]]:
+    """Title -> what uPlot itself holds for each chart on the page: ``rows`` (all),
+    ``finite_rows`` (every series finite), the x scale's ``x_min``/``x_max`` (None
+    or NaN when the scale is broken) and ``t_last``. Read from viser's own test hook
+    (``window.__viserTestpoints.uplots``, registered by its uPlot component)."""
+    return {c["title"]: c for c in page.evaluate(_CHARTS_JS)}
+
+
+_LINE_PIXELS_JS = """([title, colours, tol]) => {
+  const reg = (window.__viserTestpoints || {}).uplots || {};
+  const hit = Object.values(reg).find(({chart}) => chart.root.querySelector('.u-title')?.textContent === title);
+  if (!hit) return null;
+  const u = hit.chart;
+  const {left, top, width, height} = u.bbox;  // the plot area, in canvas pixels
+  if (!(width > 0 && height > 0)) return {};
+  const px = u.ctx.getImageData(Math.round(left), Math.round(top), Math.round(width), Math.round(height)).data;
+  const out = {};
+  for (const [name, [r, g, b]] of Object.entries(colours)) {
+    let n = 0;
+    for (let i = 0; i < px.length; i += 4) {
+      if (px[i + 3] > 128 && Math.abs(px[i] - r) <= tol && Math.abs(px[i + 1] - g) <= tol && Math.abs(px[i + 2] - b) <= tol) n++;
+    }
+    out[name] = n;
+  }
+  return out;
+}"""
+
+
+def chart_line_pixels(page: Any, title: str, colours: dict[str, tuple[int, int, int]], *, tol: int = 50) -> dict[str, int] | None:
+    """Series name -> pixels of its stroke colour in the plot area of the chart titled
+    ``title`` (uPlot's ``bbox``: inside the axes, so neither tick labels nor the
+    legend's colour boxes), read from the chart's own canvas (``getImageData``: the
+    drawn pixels, without waiting for a software-rendered frame of the 3-D scene as a
+    screenshot would). None when there is no such chart."""
+    return page.evaluate(_LINE_PIXELS_JS, [title, {k: list(v) for k, v in colours.items()}, tol])
+
+
+def charts_drawn(page: Any, expected: dict[str, dict[str, tuple[int, int, int]]], *, min_rows: int, min_pixels: int) -> str | None:
+    """None when every chart in ``expected`` (title -> series colours) holds at least
+    ``min_rows`` finite rows, has a finite x scale, and shows each series' colour on at
+    least ``min_pixels`` pixels of its plot area; else what is missing (for a poll)."""
+    state = chart_state(page)
+    for title, colours in expected.items():
+        c = state.get(title)
+        if c is None:
+            return f"no chart {title!r} on the page (have {sorted(state)})"
+        if c["finite_rows"] < min_rows:
+            return f"chart {title!r}: {c['finite_rows']} finite rows < {min_rows}"
+        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in (c["x_min"], c["x_max"])):
+            return f"chart {title!r}: x scale {c['x_min']}..{c['x_max']} (a broken scale draws no line)"
+        px = chart_line_pixels(page, title, colours) or {}
+        low = {k: v for k, v in px.items() if v < min_pixels}
+        if low:
+            return f"chart {title!r}: too few line pixels {low} (all: {px})"
+    return None
+
+
+# --- a real `tandem run` ---------------------------------------------------------
+
+
+def free_tcp_port() -> int:
+    """A port nothing listens on right now (127.0.0.1)."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def run_viewer_url(out_dir: pathlib.Path) -> str | None:
+    """The viewer URL a `tandem run` printed into its GCS log, once it has."""
+    log = out_dir / "logs" / "gcs.log"
+    if not log.exists():
+        return None
+    for line in log.read_text().splitlines():
+        if line.startswith("viewer: "):
+            return line.split(" ", 1)[1].strip()
+    return None
+
+
+class TandemRun:
+    """``tandem run --viewer-port PORT`` as a subprocess in its own session, for a
+    ``with`` block; on exit it gets SIGINT (the CLI's safe stop), then SIGKILL if it
+    does not end, so no process outlives the test."""
+
+    def __init__(self, out_dir: pathlib.Path, *, port: int, config: pathlib.Path | None = None,
+                 duration_s: float = 150.0) -> None:  # fmt: skip
+        self.out_dir = out_dir
+        self.port = port
+        self.args = [sys.executable, "-m", "gcs.cli", "run", "--out", str(out_dir), "--duration", str(duration_s),
+                     "--viewer-port", str(port)]  # fmt: skip
+        if config is not None:
+            self.args += ["--config", str(config)]
+        self.proc: Any = None
+
+    def __enter__(self) -> TandemRun:
+        import subprocess
+
+        self.proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                     start_new_session=True, cwd=pathlib.Path(__file__).resolve().parents[2])  # fmt: skip
+        return self
+
+    def alive(self) -> bool:
+        return self.proc is not None and self.proc.poll() is None
+
+    def wait_url(self, timeout_s: float = 60.0) -> str:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            url = run_viewer_url(self.out_dir)
+            if url:
+                return url
+            if not self.alive():
+                raise AssertionError(f"tandem run ended before serving the viewer:\n{self.output()}")
+            time.sleep(0.1)
+        raise AssertionError(f"tandem run printed no viewer URL within {timeout_s:g} s")
+
+    def output(self) -> str:
+        if self.proc is None or self.alive():
+            return ""
+        return (self.proc.stdout.read() or "")[-3000:]
+
+    def __exit__(self, *exc: object) -> None:
+        import os
+        import signal
+        import subprocess
+
+        if self.proc is None:
+            return
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGINT)
+            try:
+                self.proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait()
+        self.proc.stdout.close()
+
+
+def page_phase(page: Any) -> str:
+    return page.get_by_text("Phase:").first.inner_text()
+
+
 @pytest.fixture(scope="session")
 def tools() -> types.SimpleNamespace:
     """This module's helpers for the tests (a test module cannot import a conftest)."""
@@ -393,6 +549,12 @@ def tools() -> types.SimpleNamespace:
         capture_screenshot=capture_screenshot,
         click_center=click_center,
         wait_first_render=wait_first_render,
+        chart_state=chart_state,
+        chart_line_pixels=chart_line_pixels,
+        charts_drawn=charts_drawn,
+        free_tcp_port=free_tcp_port,
+        TandemRun=TandemRun,
+        page_phase=page_phase,
     )
 
 
