@@ -8,7 +8,9 @@ thread is closed by a finalizer, also when a test fails.
 Reusable outside pytest: :func:`capture_screenshot` saves a PNG of any running
 viewer, e.g. ``python tests/browser/conftest.py http://127.0.0.1:8080 docs/viewer.png``;
 ``python tests/browser/conftest.py --demo docs/viewer.png`` starts a viewer fed by
-:class:`FrameFeeder` first (a synthetic mid-run frame).
+:class:`FrameFeeder` first (a synthetic mid-run frame); ``--run docs/viewer.png``
+captures a real `tandem run` mid-way, on a page opened at its start (how the docs
+image is made).
 """
 
 from __future__ import annotations
@@ -561,6 +563,31 @@ def tools() -> types.SimpleNamespace:
 # --- command line: the docs screenshot --------------------------------------------
 
 
+def _capture_real_run(out_png: pathlib.Path, *, coop_s: float = 7.0) -> pathlib.Path:
+    """The docs image from a real `tandem run` (default config): a page opened before
+    the mission starts, captured ``coop_s`` seconds into the cooperative phase."""
+    from playwright.sync_api import sync_playwright
+
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="tandem-docs-") as tmp:
+        with TandemRun(pathlib.Path(tmp) / "run", port=free_tcp_port()) as run, sync_playwright() as pw:
+            url = run.wait_url()
+            ctx = launch_context(pw, pathlib.Path(tmp) / "profile", viewport={"width": 1600, "height": 1000})
+            try:
+                page = ctx.new_page()
+                open_viewer_page(page, url)
+                end = time.monotonic() + 120.0
+                while "cooperative" not in page_phase(page):
+                    if time.monotonic() > end or not run.alive():
+                        raise RuntimeError(f"no cooperative phase on the page: {page_phase(page)}")
+                    time.sleep(0.25)
+                time.sleep(coop_s)
+                page.screenshot(path=str(out_png))
+            finally:
+                ctx.close()
+    return out_png
+
+
 def _main(argv: list[str]) -> int:
     if len(argv) == 2 and argv[0] == "--demo":
         viewer, station, _ = start_viewer()
@@ -574,10 +601,13 @@ def _main(argv: list[str]) -> int:
             feeder.stop()
             viewer.close()
         return 0
+    if len(argv) == 2 and argv[0] == "--run":
+        print(_capture_real_run(pathlib.Path(argv[1])))
+        return 0
     if len(argv) == 2:
         print(capture_screenshot(argv[0], argv[1]))
         return 0
-    print("usage: conftest.py URL OUT.png | conftest.py --demo OUT.png", file=sys.stderr)
+    print("usage: conftest.py URL OUT.png | conftest.py --demo OUT.png | conftest.py --run OUT.png", file=sys.stderr)
     return 2
 
 
