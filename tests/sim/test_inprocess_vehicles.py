@@ -159,3 +159,27 @@ def test_a_stale_descending_attitude_setpoint_is_not_flown_into_the_ground(cfg):
     run(14.0, setpoints=False, each=_track_touchdown(samples))
     assert uav.quad.position_m[2] < 0.02
     assert max(-s[2] for s in samples) <= 0.7
+
+
+def test_vision_loss_while_moving_brakes_before_it_descends(cfg):
+    """Lost its position while following the car at 0.5 m/s: DESCEND brakes the motion
+    it dead-reckons from its attitude, and lands within 1 m of where vision was lost
+    (level at once, it slid on ~1.3 m)."""
+    uav, link, run = _fly_up(cfg)
+    x0, y0, z0 = uav.quad.position_m
+    v = 0.5
+    for k in range(round(4.0 / uav.dt_s)):  # follow a point moving at v along +x
+        if k % 10 == 0:
+            t = k * uav.dt_s
+            link.send_vision_pose(int(uav.t_s * 1e9), uav.quad.position_m, uav.quad.quaternion_wxyz)
+            link.send_position_target(PositionReference((x0 + v * t, y0, z0), (v, 0.0, 0.0)))
+        uav.step()
+    assert uav.quad.velocity_mps[0] > 0.4
+    here = uav.quad.position_m
+    samples = []
+    run(8.0, setpoints=False, vision=False, each=_track_touchdown(samples))
+    assert Nav.DESCEND in [s[4] for s in samples]
+    end = uav.quad.position_m
+    assert end[2] < 0.02
+    assert math.hypot(end[0] - here[0], end[1] - here[1]) < 0.6
+    assert max(-s[2] for s in samples) <= 0.7

@@ -46,7 +46,7 @@ import math
 from collections.abc import Sequence
 
 from gcs.core.control.fuzzy import FuzzyAttitudeController
-from gcs.core.control.position import AttitudeTarget, PositionPID, PositionPIDParams, PositionReference
+from gcs.core.control.position import GRAVITY_MPS2, AttitudeTarget, PositionPID, PositionPIDParams, PositionReference
 from gcs.core.estimation import BodyEstimator, EstimatorParams
 from gcs.core.frames import quat_normalize
 from vehicles_sim.autopilot import px4_params
@@ -490,10 +490,24 @@ class Autopilot(FlightControl):
                 self._event(Severity.INFO, "Vision position estimate recovered")
                 self._vision_lost_reported = False
         elif self.position_m is not None:
-            # Dead reckoning without vision: hold x, y; height from the barometer.
+            # Dead reckoning without vision (EKF2's inertial dead reckoning in spirit):
+            # the horizontal velocity integrates the acceleration the attitude implies
+            # (thrust holding the height: a_xy = g * b_z,xy / b_z,z), so DESCEND can
+            # brake the motion the vehicle had instead of drifting on; height from the
+            # barometer. Not a position fix: position modes stay unavailable.
+            vx, vy = self.velocity_mps[0], self.velocity_mps[1]
+            if self.armed and not self._landed and dt > 0.0:
+                roll, pitch, yaw = self.rpy_rad
+                cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
+                cy, sy = math.cos(yaw), math.sin(yaw)
+                bz = max(cp * cr, 0.5)
+                vx += GRAVITY_MPS2 * (cy * sp * cr + sy * sr) / bz * dt
+                vy += GRAVITY_MPS2 * (sy * sp * cr - cy * sr) / bz * dt
+            else:
+                vx = vy = 0.0
             z = self._baro_z if self._baro_z is not None else self.position_m[2]
-            self.position_m = (self.position_m[0], self.position_m[1], z)
-            self.velocity_mps = (0.0, 0.0, self._baro_vz)
+            self.position_m = (self.position_m[0] + vx * dt, self.position_m[1] + vy * dt, z)
+            self.velocity_mps = (vx, vy, self._baro_vz)
             if self.position_valid and not self._vision_lost_reported:
                 self._event(Severity.CRITICAL, "Vision position estimate lost")
                 self._vision_lost_reported = True

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 
-from gcs.core.control.position import GRAVITY_MPS2, AttitudeTarget, PositionReference
+from gcs.core.control.position import GRAVITY_MPS2, AttitudeTarget, PositionReference, attitude_from_accel
 from gcs.core.frames import euler_from_quat, wrap_pi
 from vehicles_sim.autopilot.types import (
     _DESCEND_GAIN_PER_S,
@@ -24,6 +24,11 @@ from vehicles_sim.autopilot.types import (
     Severity,
     _clip,
 )
+
+_BRAKE_GAIN_PER_S = 1.5
+"""DESCEND without position: the horizontal deceleration per m/s of dead-reckoned speed."""
+_BRAKE_ACCEL_MPS2 = 2.0
+_BRAKE_TILT_RAD = 0.25
 
 
 class FlightControl:
@@ -230,4 +235,12 @@ class FlightControl:
         az = _DESCEND_GAIN_PER_S * (vz - self._baro_vz)
         az = _clip(az, -0.5 * GRAVITY_MPS2, 0.5 * GRAVITY_MPS2)
         thrust = _clip(hover * (GRAVITY_MPS2 + az) / GRAVITY_MPS2, self.params["MPC_THR_MIN"], 1.0)
-        return AttitudeTarget(roll_rad=0.0, pitch_rad=0.0, yaw_rad=self._hold_yaw, thrust=thrust)
+        # Brake the dead-reckoned horizontal motion (level once it is spent): without
+        # this a UAV that lost its position while following the car slid on ~1.3 m.
+        vx, vy = self.velocity_mps[0], self.velocity_mps[1]
+        ax = _clip(-_BRAKE_GAIN_PER_S * vx, -_BRAKE_ACCEL_MPS2, _BRAKE_ACCEL_MPS2)
+        ay = _clip(-_BRAKE_GAIN_PER_S * vy, -_BRAKE_ACCEL_MPS2, _BRAKE_ACCEL_MPS2)
+        roll, pitch, _ = attitude_from_accel(
+            (ax, ay, 0.0), self.rpy_rad[2], tilt_max_rad=_BRAKE_TILT_RAD, hover_thrust=hover
+        )
+        return AttitudeTarget(roll_rad=roll, pitch_rad=pitch, yaw_rad=self._hold_yaw, thrust=thrust)
