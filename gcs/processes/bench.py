@@ -178,11 +178,12 @@ def format_report(doc: dict) -> str:
         t = f"{tgt[0]} {tgt[1]:g} {unit}  {ok}" if tgt else ""
         lines.append(f"{key:<32}{v:>12.3f}  {t}")
     if "gcs_loop_us" in doc:
-        for k in ("no_viewer", "no_viewer_mcap_off", "viewer"):
+        labels = {"no_viewer": "stack, no viewer", "no_viewer_mcap_off": "same, TANDEM_MCAP=0", "viewer": "stack, viewer"}
+        for k, label in labels.items():
             if k not in doc["gcs_loop_us"]:
                 continue
             d = doc["gcs_loop_us"][k]
-            lines.append(f"{'gcs_loop_us (stack, ' + k + ')':<32}{d['p50']:>12.1f}  p50, p99 {d['p99']:.1f} us")
+            lines.append(f"{'gcs_loop_us (' + label + ')':<32}{d['p50']:>12.1f}  p50, p99 {d['p99']:.1f} us")
         by = doc["mocap_to_setpoint_ms"].get("by_vehicle", {})
         for k, d in by.items():
             lines.append(f"{'mocap_to_setpoint_ms ' + k:<32}{d['p50']:>12.3f}  p50, p99 {d['p99']:.3f} ms ({d['samples']} samples)")
