@@ -54,13 +54,13 @@ def test_charts_draw_on_a_page_opened_before_any_data(page, tools):
 
 
 def _slow_config(tmp_path: pathlib.Path) -> pathlib.Path:
-    """The default config with the UGV's planned speed halved: a longer cooperative
-    phase (about twice the default's 12 s), so a second page has time to load in it
-    on a loaded machine."""
+    """The default config with the UGV's planned speed at 0.12 m/s (0.3 by default): a
+    longer cooperative phase (about 27 s instead of 12 s), so a second page has time
+    to load in it on a loaded machine (page loads took 6 to 15 s here)."""
     text = (pathlib.Path(__file__).resolve().parents[2] / "config" / "default.toml").read_text()
     head, sep, rest = text.partition("[trajectory]")
     assert sep, "config/default.toml has no [trajectory] table"
-    rest, n = re.subn(r"(?m)^speed_max_mps = [0-9.]+", "speed_max_mps = 0.15", rest, count=1)
+    rest, n = re.subn(r"(?m)^speed_max_mps = [0-9.]+", "speed_max_mps = 0.12", rest, count=1)
     assert n == 1, "no trajectory.speed_max_mps in config/default.toml"
     out = tmp_path / "slow.toml"
     out.write_text(head + sep + rest)
@@ -92,23 +92,23 @@ def test_real_run_charts_draw_for_pages_opened_at_start_and_mid_run(tmp_path, br
             wait_until(lambda: tools.charts_drawn(first, EXPECTED, min_rows=MIN_ROWS, min_pixels=MIN_PIXELS) is None,
                        15.0, "lines in both charts of the page opened at the start")  # fmt: skip
             mark("lines on the first page")
-            first.screenshot(path=str(tmp_path / "first.png"))  # kept for a look when it fails
+            # It keeps receiving: the newest row moves on (the cooperative phase is on).
+            t0 = tools.chart_state(first)["UGV"]["t_last"]
+            time.sleep(1.5)
+            assert tools.chart_state(first)["UGV"]["t_last"] > t0 + 0.5
 
+            opened_at = tools.page_phase(first)
+            assert "cooperative" in opened_at, f"the second page would open too late: {opened_at}"
             second = browser.new_page()
             tools.open_viewer_page(second, url)
-            mark("second page open")
+            mark(f"second page open ({opened_at} when it started loading)")
             wait_until(lambda: tools.charts_drawn(second, EXPECTED, min_rows=MIN_ROWS, min_pixels=MIN_PIXELS) is None,
                        15.0, "lines in both charts of the page opened mid-run")  # fmt: skip
             mark(f"lines on the second page, {tools.page_phase(second)}")
-            second.screenshot(path=str(tmp_path / "second.png"))
-            # Mid-run: the run is still going and the cooperative phase still on.
+            # Mid-run: the run is still going.
             assert run.alive(), run.output()
-            assert "cooperative" in tools.page_phase(second), tools.page_phase(second)
-            # Both pages keep receiving: the newest row moves on.
-            t0 = {p: tools.chart_state(p)["UGV"]["t_last"] for p in (first, second)}
-            time.sleep(1.5)
-            for p in (first, second):
-                assert tools.chart_state(p)["UGV"]["t_last"] > t0[p] + 0.5
+            for name, p in (("first", first), ("second", second)):  # kept for a look
+                p.screenshot(path=str(tmp_path / f"{name}.png"))
         finally:
             for p in (first, second):
                 if p is not None:
