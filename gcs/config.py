@@ -285,6 +285,9 @@ class Estimation(_S):
     """Innovations larger than this are outliers and dropped."""
     stale_after_s: Pos
     """A body whose newest accepted sample ARRIVED longer ago than this is stale."""
+    control_stale_s: Pos
+    """A UAV's pose older than this (by arrival) is not flown on: the GCS stops its
+    setpoints (the autopilot holds) rather than close the loop on a prediction."""
     max_clock_skew_s: NonNeg
     """A pose stamped further than this after its own arrival is rejected (future)."""
     max_latency_s: Pos

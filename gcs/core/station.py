@@ -375,9 +375,11 @@ class Station:
             f.view.reference = None
             f.view.setpoint = idle
             return idle
-        if not e.healthy:
-            # No pose, no position loop: stop streaming so the autopilot's own land mode
-            # (requested in _requests) flies it down on its inertial estimate.
+        if not e.healthy or e.age_s > self.cfg.estimation.control_stale_s:
+            # No fresh pose, no position loop: a loop closed on a prediction flies blind
+            # (with the mocap gone, braking on a frozen velocity tilted the UAV back at
+            # full tilt). Stop streaming: the autopilot holds, then its own land mode
+            # (requested in _requests once the body is lost) flies it down.
             f.view.reference = f.view.setpoint = None
             return None
         in_phase = t_s - self.mission.phase_start_s

@@ -83,6 +83,7 @@ from vehicles_sim.autopilot.types import (  # the vocabulary; re-exported for th
     Vec3,
     _NEEDS_POSITION,
     _REPORT,
+    _VISION_FRESH_S,
     _VISION_STAMP_WINDOW_S,
     _CELL_V_EMPTY,
     _CELL_V_FULL,
@@ -166,6 +167,7 @@ class Autopilot(FlightControl):
         self.setpoints_rejected = 0
         self.vision_rejected = 0
         self.vision_accepted = 0
+        self._vision_t_s = -math.inf
         self._vision_lost_reported = False
 
     # ------------------------------------------------------------------ state, reports
@@ -249,6 +251,7 @@ class Autopilot(FlightControl):
         ok = self.estimator.update(t_exp, (float(position_m[0]), float(position_m[1]), float(position_m[2])), q)
         if ok:
             self.vision_accepted += 1
+            self._vision_t_s = t_s
         else:
             self.vision_rejected += 1
         return ok
@@ -480,7 +483,7 @@ class Autopilot(FlightControl):
                 self._baro_vz += 0.002 * r / dt
         est = self.estimator.estimate(t_s) if self.estimator.initialised else None
         valid = est is not None and est.age_s <= VISION_TIMEOUT_S and int(self.params["EKF2_EV_CTRL"]) & 0b11 != 0
-        if valid:
+        if valid and t_s - self._vision_t_s <= _VISION_FRESH_S:
             self.position_m = est.position_m
             self.velocity_mps = est.velocity_mps
             if self.home_m is None and self._landed and not self.armed:
@@ -490,11 +493,13 @@ class Autopilot(FlightControl):
                 self._event(Severity.INFO, "Vision position estimate recovered")
                 self._vision_lost_reported = False
         elif self.position_m is not None:
-            # Dead reckoning without vision (EKF2's inertial dead reckoning in spirit):
-            # the horizontal velocity integrates the acceleration the attitude implies
-            # (thrust holding the height: a_xy = g * b_z,xy / b_z,z), so DESCEND can
-            # brake the motion the vehicle had instead of drifting on; height from the
-            # barometer. Not a position fix: position modes stay unavailable.
+            # Between vision fixes that stopped coming, inertial dead reckoning (EKF2's in
+            # spirit): the horizontal velocity integrates the acceleration the attitude
+            # implies (thrust holding the height: a_xy = g * b_z,xy / b_z,z). A
+            # constant-velocity prediction would let a hold brake a motion that is no
+            # longer there (and fly the vehicle backwards). Height from vision while it
+            # is valid, then from the barometer. Past VISION_TIMEOUT_S it is no fix:
+            # position modes become unavailable, but DESCEND still brakes on it.
             vx, vy = self.velocity_mps[0], self.velocity_mps[1]
             if self.armed and not self._landed and dt > 0.0:
                 roll, pitch, yaw = self.rpy_rad
@@ -503,12 +508,16 @@ class Autopilot(FlightControl):
                 bz = max(cp * cr, 0.5)
                 vx += GRAVITY_MPS2 * (cy * sp * cr + sy * sr) / bz * dt
                 vy += GRAVITY_MPS2 * (sy * sp * cr - cy * sr) / bz * dt
-            else:
+            elif self._landed:
                 vx = vy = 0.0
-            z = self._baro_z if self._baro_z is not None else self.position_m[2]
+            if valid:
+                z, vz = est.position_m[2], est.velocity_mps[2]
+            else:
+                z = self._baro_z if self._baro_z is not None else self.position_m[2]
+                vz = self._baro_vz
             self.position_m = (self.position_m[0] + vx * dt, self.position_m[1] + vy * dt, z)
-            self.velocity_mps = (vx, vy, self._baro_vz)
-            if self.position_valid and not self._vision_lost_reported:
+            self.velocity_mps = (vx, vy, vz)
+            if not valid and self.position_valid and not self._vision_lost_reported:
                 self._event(Severity.CRITICAL, "Vision position estimate lost")
                 self._vision_lost_reported = True
         self.position_valid = valid

@@ -21,6 +21,9 @@ died mid-stream) is not held until COM_OF_LOSS_T - its thrust may be a descent's
 but replaced by a hold here (on vision; level on the barometer without it) until the
 stream resumes or the offboard-loss failsafe takes over."""
 VISION_TIMEOUT_S = 0.5
+_VISION_FRESH_S = 0.06
+"""Vision sampled within this (three samples at 50 Hz) is used as is; older, the
+estimate runs on inertial dead reckoning until VISION_TIMEOUT_S."""
 """A position estimate whose newest vision sample is older than this is invalid."""
 TAKEOFF_TRIGGER_M = 0.2
 """On the ground, a position target this far above the vehicle means 'take off'."""
