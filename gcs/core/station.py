@@ -31,6 +31,8 @@ _PRESTREAM_S = 0.3
 _AT_HEIGHT_TOL_M = 0.08
 _UGV_STOPPED_MPS = 0.02
 _END_TOL_M = 0.02
+# LANDING: time constant of the horizontal braking from the speed the UAV had.
+_LAND_BRAKE_TAU_S = 0.5
 
 
 @dataclass(slots=True)
@@ -83,6 +85,7 @@ class _Follower:
         self.takeoff_z0 = 0.0
         self.land_xyz: tuple[float, float, float] | None = None
         self.land_yaw = 0.0
+        self.land_v0: tuple[float, float] = (0.0, 0.0)
         self.last_request: dict[str, float] = {}
         self.view = FollowerView()
 
@@ -303,6 +306,8 @@ class Station:
             elif phase == Phase.LANDING:
                 f.land_xyz = e.position_m if math.isfinite(e.position_m[0]) else f.hover_xyz
                 f.land_yaw = e.yaw_rad if math.isfinite(e.yaw_rad) else f.hover_yaw
+                v = e.velocity_mps
+                f.land_v0 = (v[0], v[1]) if math.isfinite(v[0]) and math.isfinite(v[1]) else (0.0, 0.0)
         if phase == Phase.COOPERATIVE:
             self._coop_t0 = t_s
             self.speed_pi.reset()
@@ -433,7 +438,14 @@ class Station:
             v = self.cfg.uav.land_speed_mps
             # Aim below the ground so touchdown is firm; the land detector ends it.
             z = max(-0.3, land[2] - v * in_phase)
-            ref = PositionReference((land[0], land[1], z), (0.0, 0.0, -v), yaw_rad=f.land_yaw)
+            # Brake smoothly from the speed the UAV had (formation flight), rather than
+            # step the reference to rest (that tilted it to the limit): the reference's
+            # horizontal speed decays with _LAND_BRAKE_TAU_S, stopping v0 * tau ahead.
+            decay = math.exp(-in_phase / _LAND_BRAKE_TAU_S)
+            (vx0, vy0), reach = f.land_v0, _LAND_BRAKE_TAU_S * (1.0 - decay)
+            ref = PositionReference(
+                (land[0] + vx0 * reach, land[1] + vy0 * reach, z), (vx0 * decay, vy0 * decay, -v), yaw_rad=f.land_yaw
+            )
             integrate = False
         f.view.reference = ref
         sp = f.pid.update(
