@@ -14,7 +14,7 @@ import pytest
 from helpers import wait_until
 
 from gcs.config import load_config
-from gcs.adapters.links.mavlink import MavlinkLink
+from gcs.adapters.links.mavlink import MavlinkLink, signing_key_from_config
 
 pytestmark = pytest.mark.timeout(240)
 
@@ -39,13 +39,18 @@ def test_land_button_lands_the_uav(tmp_path, page, tools):
         assert url.startswith("http://127.0.0.1:")
         cfg = load_config(out / "config.toml")
         follower = cfg.team.followers[0]
-        # A monitoring station on the UAV's MAVLink port, as QGroundControl would be.
+        # A monitoring station on the UAV's MAVLink port, as QGroundControl would be; it
+        # signs with the run's key (tandem run signs MAVLink per run; the autopilot
+        # refuses unsigned frames).
+        key = signing_key_from_config(cfg.mavlink)
+        # The page first: the mission reaches the cooperative phase some 12 s after the
+        # GCS starts, and the page must see it get there.
+        tools.open_viewer_page(page, url)
+        phases = [page.get_by_text("Phase:").first.inner_text()]
         with MavlinkLink(follower.mavlink, target_system=follower.sysid, source_system=254, source_component=191,
-                         name="monitor") as mon:
+                         name="monitor", signing_key=key) as mon:
             assert mon.wait_connected(20.0)
-            tools.open_viewer_page(page, url)
             tools.wait_first_render(page)
-            phases = []
 
             def phase_is(name):
                 text = page.get_by_text("Phase:").first.inner_text()
