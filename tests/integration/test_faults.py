@@ -59,7 +59,9 @@ def run_fault(tmp_path, reaper, fault: str) -> tuple[dict, int, str]:
 # outright, the run completes)
 CASES = [
     ("kill:gcs@cooperative+2", "uav1:failsafe"),  # only the autopilot is left to see it
-    ("kill:mocap@cooperative+2", "gcs:mocap_lost"),
+    # A dead process: the GCS's mocap_lost, or tandem run's own stop (it asks the GCS to
+    # land when a child dies), whichever comes first; both end in the GCS's landing.
+    ("kill:mocap@cooperative+2", "gcs:"),
     ("kill:ugv@cooperative+2", "gcs:"),
     ("kill:uav1@cooperative+2", "gcs:"),
     ("freeze:mocap:1.5@cooperative+2", "gcs:mocap_lost"),
