@@ -493,7 +493,11 @@ class TandemRun:
     def __enter__(self) -> TandemRun:
         import subprocess
 
-        self.proc = subprocess.Popen(self.args, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+        # Its console output goes to a file, not a pipe: nobody reads a pipe while the
+        # test runs, and a full one would stall the run.
+        self.out_dir.parent.mkdir(parents=True, exist_ok=True)
+        self._console = open(self.out_dir.parent / f"{self.out_dir.name}.console.txt", "w+")  # noqa: SIM115
+        self.proc = subprocess.Popen(self.args, stdout=self._console, stderr=subprocess.STDOUT, text=True,
                                      start_new_session=True, cwd=pathlib.Path(__file__).resolve().parents[2])  # fmt: skip
         return self
 
@@ -512,9 +516,12 @@ class TandemRun:
         raise AssertionError(f"tandem run printed no viewer URL within {timeout_s:g} s")
 
     def output(self) -> str:
-        if self.proc is None or self.alive():
+        """The end of what the run printed so far (for failure messages)."""
+        if self.proc is None:
             return ""
-        return (self.proc.stdout.read() or "")[-3000:]
+        self._console.flush()
+        self._console.seek(0)
+        return self._console.read()[-3000:]
 
     def __exit__(self, *exc: object) -> None:
         import os
@@ -530,7 +537,18 @@ class TandemRun:
             except subprocess.TimeoutExpired:
                 os.killpg(self.proc.pid, signal.SIGKILL)
                 self.proc.wait()
-        self.proc.stdout.close()
+        # The vehicles run in the same session: none may outlive the run.
+        end = time.monotonic() + 10.0
+        while True:
+            try:
+                os.killpg(self.proc.pid, 0)
+            except ProcessLookupError:
+                break
+            if time.monotonic() > end:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                break
+            time.sleep(0.1)
+        self._console.close()
 
 
 def page_phase(page: Any) -> str:
