@@ -313,18 +313,21 @@ class FaultyMocap(_Flood):
 
 
 class ForgedDrive(_Flood):
-    """A stranger (no run credentials) publishing DriveCmds at 50 Hz for 3 s: speed
-    0.5 m/s, stamps 1 h in the future, seq 2^62 upward."""
+    """A stranger (no run credentials) publishing for 3 s: ``what = "drive"``, DriveCmds
+    at 50 Hz (speed 0.5 m/s, stamps 1 h in the future, seq 2^62 upward); ``"mocap"``,
+    the UGV's pose 2 m off its truth at 120 Hz, stamped now (it would move the UAV's
+    formation reference)."""
 
-    def __init__(self, cfg: Config) -> None:
+    def __init__(self, cfg: Config, *, what: str = "drive") -> None:
         super().__init__("fault-forge")
         self.cfg = cfg
+        self.what = what
         self.ready.set()  # the stranger connects when the fault starts: that is the attack
 
     def run(self) -> None:
         import zenoh
 
-        from gcs.adapters.schemas import DriveCmd, Keys, encode
+        from gcs.adapters.schemas import DriveCmd, Keys, MocapPose, encode
 
         cfg = self.cfg
         if not self.wait_go():
@@ -335,6 +338,7 @@ class ForgedDrive(_Flood):
         except Exception as exc:  # noqa: BLE001 - refused outright: the pass case with security
             self.result["open_error"] = repr(exc)
             return
+        keys = Keys(cfg.deployment.name)
         with session:
             deadline = time.monotonic() + 1.0
             while time.monotonic() < deadline:
@@ -342,17 +346,27 @@ class ForgedDrive(_Flood):
                     self.result["connected"] = True
                     break
                 time.sleep(0.02)
-            pub = session.declare_publisher(Keys(cfg.deployment.name).drive(cfg.ugv.name),
-                                            priority=zenoh.Priority.REAL_TIME, express=True)
-            enc = zenoh.Encoding(DriveCmd.encoding())
+            if self.what == "mocap":
+                key, schema, hz = keys.mocap_pose(cfg.ugv.name), MocapPose, 120.0
+            else:
+                key, schema, hz = keys.drive(cfg.ugv.name), DriveCmd, FORGE_HZ
+            pub = session.declare_publisher(key, priority=zenoh.Priority.REAL_TIME, express=True)
+            enc = zenoh.Encoding(schema.encoding())
             t_end = time.monotonic() + FORGE_S
             seq = 2**62
+            x0, y0 = cfg.ugv.start_m
             while time.monotonic() < t_end and not self.stop.is_set():
-                pub.put(encode(DriveCmd(t_ns=time.monotonic_ns() + 3600 * 10**9, seq=seq, speed_mps=0.5,
-                                        steer_rad=0.0, valid_for_ms=500)), encoding=enc)
+                now = time.monotonic_ns()
+                if self.what == "mocap":
+                    msg = MocapPose(t_ns=now, seq=seq - 2**62 + 10**6, body=cfg.ugv.name,
+                                    position_m=(x0 + 2.0, y0 + 2.0, 0.15), quaternion_wxyz=(1.0, 0.0, 0.0, 0.0),
+                                    tracking_valid=True)
+                else:
+                    msg = DriveCmd(t_ns=now + 3600 * 10**9, seq=seq, speed_mps=0.5, steer_rad=0.0, valid_for_ms=500)
+                pub.put(encode(msg), encoding=enc)
                 seq += 1
                 self.result["sent"] += 1
-                time.sleep(1.0 / FORGE_HZ)
+                time.sleep(1.0 / hz)
             pub.undeclare()
 
 

@@ -145,10 +145,10 @@ def parse_fault(spec: str, cfg: Config) -> FaultSpec:
             raise bad(f"unknown body {args[0]!r} (one of {', '.join(bodies)})")
         target, value = args[0], _number(args[1], "offset", spec)
     elif kind == "forge":
-        need(1, "forge:drive")
-        if args[0] != "drive":
-            raise bad("only forge:drive exists")
-        target = "drive"
+        need(1, "forge:drive|mocap")
+        if args[0] not in ("drive", "mocap"):
+            raise bad("forge:drive (DriveCmds) or forge:mocap (the UGV's pose, 2 m off)")
+        target = args[0]
     elif kind == "disarm":
         need(1, "disarm:UAVNAME")
         if args[0] not in uavs:
@@ -286,7 +286,7 @@ class Injector:
             if k in ("jump", "stamp"):
                 a.worker = FaultyMocap(cfg, a.spec)
             elif k == "forge":
-                a.worker = ForgedDrive(cfg)
+                a.worker = ForgedDrive(cfg, what=a.spec.target)
             elif k == "disarm":
                 f = next(f for f in cfg.team.followers if f.name == a.spec.target)
                 a.worker = StrangerDisarm(f.mavlink, f.sysid)
@@ -412,7 +412,7 @@ class Injector:
         if s.kind == "drop":
             r = self.relays[s.target]
             notes.update(relay_dropped=r.dropped, relay_forwarded=r.forwarded)
-        if s.kind == "forge":
+        if s.kind == "forge" and s.target == "drive":
             notes["ugv_rejected"] = self._ugv_rejected_since(t)
         if notes:
             out["notes"] = notes

@@ -69,6 +69,7 @@ CASES = [
     ("stamp:uav1:+0.5@cooperative+2", "gcs:"),
     ("drop:uav1:2@cooperative+2", ""),  # the GCS or the autopilot, whichever first
     ("forge:drive@cooperative+2", None),
+    ("forge:mocap@cooperative+2", None),  # a stranger's pose would move the UAV's reference
     ("disarm:uav1@cooperative+2", None),
 ]
 
@@ -90,7 +91,10 @@ def test_fault_ends_safe(tmp_path, reaper, fault, seen_by):
             # With per-run credentials the stranger does not even connect; without
             # them the UGV rejects every forged (future-stamped) command.
             notes = f["notes"]
-            assert notes["connected"] is False or (notes.get("ugv_rejected") or 0) > 0, notes
+            if "mocap" in fault:
+                assert notes["connected"] is False, notes  # no credentials, no session
+            else:
+                assert notes["connected"] is False or (notes.get("ugv_rejected") or 0) > 0, notes
         return
     assert rc == 1  # a failsafe: the scenario did not complete
     assert f["detected_after_s"] is not None and 0.0 <= f["detected_after_s"] < 5.0, f
