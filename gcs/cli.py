@@ -18,7 +18,7 @@ def _add_config(p: argparse.ArgumentParser) -> None:
 
 
 from gcs.core.metrics import metrics_table  # noqa: E402  (re-exported: the CLI's table)
-from gcs.processes.runtime import viewer_overrides  # noqa: E402
+from gcs.processes.runtime import ProgressBar, viewer_overrides  # noqa: E402
 
 
 def add_gcs_arguments(p: argparse.ArgumentParser) -> None:
@@ -34,7 +34,10 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from vehicles_sim.inprocess import simulate
 
     cfg = load_config(args.config)
-    res = simulate(cfg, seed=args.seed, out_dir=args.out)
+    bar = ProgressBar("simulate") if not args.json and sys.stderr.isatty() else None
+    res = simulate(cfg, seed=args.seed, out_dir=args.out, progress=bar)
+    if bar is not None:
+        bar.done()
     if args.json:
         from gcs.adapters.recorder import dumps
 

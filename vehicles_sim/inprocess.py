@@ -143,12 +143,15 @@ def simulate(
     design: FuzzyDesign | None = None,
     cycle_ns: list[int] | None = None,
     on_cycle=None,
+    progress=None,
 ) -> SimResult:
     """Run the scenario of ``cfg`` to its end (done, aborted or timed out).
 
     ``cycle_ns``, when given, receives the compute time of every GCS cycle, for the
     benchmark. ``on_cycle(t_s, out, uavs, ugv)``, when given, runs after every GCS
-    cycle (a test's fault injection: it may act on the vehicles).
+    cycle (a test's fault injection: it may act on the vehicles). ``progress(t_s,
+    expected_s, phase)``, when given, is called once per simulated second (a progress
+    bar).
     """
     seed = cfg.sim.seed if seed is None else seed
     ss = np.random.SeedSequence(seed)
@@ -199,6 +202,11 @@ def simulate(
     watchdog_steps = int(1.5 * n_gcs)
     last_cycle_k = -watchdog_steps
     timeout_steps = int(math.ceil((cfg.mission.timeout_s + 5.0) * r.physics_hz))
+    m, h = cfg.mission, max(f.height_m for f in cfg.team.followers)
+    # What the scenario should take: arming, climb, hover, join, the trajectory, hold, landing.
+    expected_s = (1.0 + h / cfg.uav.takeoff_speed_mps + m.hover_s + m.join_s + m.settle_s
+                  + station.profile.duration_s + m.stop_hold_s + h / cfg.uav.land_speed_mps + 2.0)
+    next_progress = 0.0
     k = 0
     try:
         while k <= timeout_steps:
@@ -238,6 +246,9 @@ def simulate(
                     cycle_ns.append(time.perf_counter_ns() - c0)
                 if on_cycle is not None:
                     on_cycle(t, out, uavs, ugv)
+                if progress is not None and t >= next_progress:
+                    next_progress += 1.0
+                    progress(t, expected_s, str(out.phase))
                 if out.phase in (Phase.DONE, Phase.ABORTED):
                     break
             if k % n_ugv == 0:

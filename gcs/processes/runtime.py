@@ -140,3 +140,22 @@ def viewer_overrides(args) -> dict:
     if getattr(args, "viewer_port", None) is not None:
         v["port"] = args.viewer_port
     return {"viewer": v} if v else {}
+
+
+class ProgressBar:
+    """One line on a terminal's stderr, redrawn in place: ``label [####----] 42 % phase``.
+    Only for a TTY (the caller checks): piped output and ``--json`` get nothing extra."""
+
+    def __init__(self, label: str, *, width: int = 30, stream=None) -> None:
+        self.label, self.width = label, width
+        self.stream = stream or sys.stderr
+
+    def __call__(self, done: float, total: float, note: str = "") -> None:
+        frac = min(max(done / total, 0.0), 1.0) if total > 0 else 0.0
+        n = round(frac * self.width)
+        self.stream.write(f"\r{self.label} [{'#' * n}{'-' * (self.width - n)}] {100 * frac:3.0f} % {note:<12}")
+        self.stream.flush()
+
+    def done(self) -> None:
+        self.stream.write("\n")
+        self.stream.flush()
