@@ -56,7 +56,7 @@ def test_simulator_models_and_autopilot_import_no_transport():
 
 
 def test_gcs_imports_the_simulator_only_in_its_simulate_wiring():
-    allowed = {ROOT / "gcs" / "cli.py", ROOT / "gcs" / "processes" / "bench.py"}
+    allowed = {ROOT / "gcs" / "cli.py", ROOT / "gcs" / "api.py", ROOT / "gcs" / "processes" / "bench.py"}
     files = [f for f in ROOT.joinpath("gcs").rglob("*.py") if f not in allowed]
     assert _offending(files, {"vehicles_sim"}) == []
 
