@@ -149,6 +149,7 @@ class Gcs:
         self._loop_stats: dict = {"cycle_us": {"p99": 0.0}, "jitter_us": {"p99": 0.0}}
         self._summary_t = -math.inf
         self.stop_reason: str | None = None
+        self._subs: dict = {}
 
     @property
     def acc(self):
@@ -178,6 +179,7 @@ class Gcs:
                     poses = {b: bus.subscribe_notify(k.mocap_pose(b), MocapPose, wake, depth=16) for b in bodies}
                 else:
                     poses = {b: bus.subscribe(k.mocap_pose(b), MocapPose, depth=16) for b in bodies}
+                self._subs = poses
                 gate = FrameGate(
                     bodies,
                     partial_wait_ns=_PARTIAL_FRAME_WAIT_NS,
@@ -313,10 +315,11 @@ class Gcs:
                 if force.is_set():
                     rec.event(time.monotonic(), "stopped", {"reason": "forced"})
                     # Forced out: still leave every UAV in its autopilot's own landing.
-                    for name, link in links.items():
-                        st = link.uav_status()
-                        if st.connected and st.armed and not st.landed:
-                            link.land()
+                    handles = [link.land() for link in links.values()
+                               if (st := link.uav_status()).connected and st.armed and not st.landed]
+                    deadline = time.monotonic() + 1.0  # the acks, briefly: forced means now
+                    for h in handles:
+                        h.wait(max(0.0, deadline - time.monotonic()))
                 # Leave the UGV braking, not coasting on its last command.
                 driver.halt_ugv(time.monotonic_ns())
                 if self.stop_reason is not None:
@@ -361,6 +364,7 @@ class Gcs:
         """Malformed and rejected input, per source (metrics.json ``counters``)."""
         st = self.station
         return {
+            "mocap_malformed": {b: sub.malformed for b, sub in self._subs.items()},
             "mocap_rejected": st.mocap_rejected,
             "mocap_unknown_body": st.mocap_unknown,
             "estimators": {n: dict(e.counters) for n, e in st.estimators.items()},
