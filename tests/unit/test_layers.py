@@ -66,3 +66,44 @@ def test_the_checker_sees_a_violation(tmp_path):
     f = tmp_path / "m.py"
     f.write_text("def f():\n    import zenoh\n    from gcs.adapters.bus import Bus\n")
     assert sorted(_imports(f)) == ["gcs.adapters.bus", "zenoh"]
+
+
+def _module_graph() -> dict[str, set[str]]:
+    mods = {}
+    for f in [*ROOT.joinpath("gcs").rglob("*.py"), *ROOT.joinpath("vehicles_sim").rglob("*.py")]:
+        name = ".".join(f.relative_to(ROOT).with_suffix("").parts)
+        mods[name.removesuffix(".__init__")] = f
+    graph: dict[str, set[str]] = {}
+    for name, f in mods.items():
+        deps = set()
+        for node in ast.parse(f.read_text()).body:  # module level: what runs at import
+            if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                subs = {f"{node.module}.{a.name}" for a in node.names} & mods.keys()
+                # `from pkg import submodule` depends on the submodule, not on pkg's body
+                deps |= subs or ({node.module} & mods.keys())
+            elif isinstance(node, ast.Import):
+                deps |= {a.name for a in node.names} & mods.keys()
+        graph[name] = deps - {name}
+    return graph
+
+
+def test_no_import_cycles():
+    graph = _module_graph()
+    state: dict[str, int] = {}
+    cycles = []
+
+    def visit(u, path):
+        state[u] = 1
+        path.append(u)
+        for v in graph[u]:
+            if state.get(v) == 1:
+                cycles.append(path[path.index(v):] + [v])
+            elif v not in state:
+                visit(v, path)
+        path.pop()
+        state[u] = 2
+
+    for m in graph:
+        if m not in state:
+            visit(m, [])
+    assert cycles == []
