@@ -50,6 +50,8 @@ from gcs.core.frames import euler_from_quat, wrap_pi
 _SEQ_RESTART_FRAMES = 1000
 # Positions beyond this are no lab's: rejected so arithmetic stays far from overflow.
 _MAX_ABS_POSITION_M = 1.0e5
+_MAX_ABS_TIME_S = 1e9
+"""Stamps and arrival times beyond +-1e9 s (31 years of uptime) are invalid."""
 # A unit quaternion's squared norm is 1; mocap sends normalised ones. Far off is garbage.
 _QUAT_NORM2_RANGE = (0.5, 2.0)
 # Yaw rate bound of the filter (a fast quadrotor yaws at ~3 rad/s).
@@ -222,6 +224,9 @@ class BodyEstimator:
             not tracking_valid
             or not _QUAT_NORM2_RANGE[0] <= n2 <= _QUAT_NORM2_RANGE[1]
             or max(map(abs, pos)) > _MAX_ABS_POSITION_M
+            # A monotonic clock in seconds never gets near this; beyond it the filter's
+            # arithmetic (x + v dt, differences of huge times) loses every digit.
+            or max(abs(t_exposure_s), abs(arrival)) > _MAX_ABS_TIME_S
         ):
             return self._reject("rejected_invalid", arrival)
         # --- the stamp, against our own clock
@@ -329,14 +334,16 @@ class BodyEstimator:
         dt = t_s - self._t
         dt = min(max(0.0, dt), p.stale_after_s + p.max_latency_s) if math.isfinite(dt) else 0.0
         x, v = self._x, self._v
+        pos = (x[0] + v[0] * dt, x[1] + v[1] * dt, x[2] + v[2] * dt)
         return BodyEstimate(
             t_s=t_s,
-            position_m=(x[0] + v[0] * dt, x[1] + v[1] * dt, x[2] + v[2] * dt),
+            position_m=pos,
             velocity_mps=(v[0], v[1], v[2]),
             roll_rad=self._roll,
             pitch_rad=self._pitch,
             yaw_rad=wrap_pi(self._yaw + self._yaw_rate * dt),
             yaw_rate_radps=self._yaw_rate,
             age_s=age,
-            healthy=-_AGE_EPS_S <= age <= p.stale_after_s,
+            # A non-finite prediction is never a pose to fly on, whatever its age.
+            healthy=-_AGE_EPS_S <= age <= p.stale_after_s and math.isfinite(pos[0] + pos[1] + pos[2]),
         )

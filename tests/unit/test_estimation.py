@@ -242,3 +242,17 @@ def test_counters_name_every_reason():
         "accepted", "rejected_future", "rejected_late", "rejected_seq",
         "rejected_jump", "rejected_invalid", "reinitialised",
     }
+
+
+def test_absurd_times_are_invalid_and_never_give_a_non_finite_healthy_pose():
+    """Found by the property test (CI): stamps near the float maximum made x + v dt NaN
+    while the estimate still said healthy."""
+    e = BodyEstimator(P)
+    assert e.update(1.0, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), arrival_s=1.008)
+    huge = 1.7976931348623143e308
+    assert not e.update(huge, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), arrival_s=huge)
+    assert not e.update(-1.5e293, (0.0, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0), arrival_s=-1.5e293)
+    assert e.counters["rejected_invalid"] == 2
+    for t in (1.01, huge, -huge):
+        est = e.estimate(t)
+        assert not est.healthy or all(math.isfinite(v) for v in est.position_m)
