@@ -25,7 +25,9 @@ from gcs.core.control.fuzzy import (
 # The project's defaults (QDrone-like inertia estimate; disk [-30, -6] rad/s).
 INERTIA = (0.0110, 0.0120, 0.0210)
 RATE_BOUNDS = (3.0, 3.0, 2.0)
-DISK_Q, DISK_R, GAIN_BOUND = 18.0, 12.0, 50.0
+# The smallest gains for this disk have ||K_i|| = 1.19 with sqrt(kappa) = 2.53 (the Schur
+# bound is loose by Q's spread); 4 leaves room for solver noise but not for a wrong design.
+DISK_Q, DISK_R, GAIN_BOUND = 18.0, 12.0, 4.0
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +120,42 @@ def test_default_design_is_verified(design: FuzzyDesign) -> None:
     )
     assert again.min_lmi_margin == pytest.approx(design.min_lmi_margin)
     assert again.lmis_checked == 8 + 28 + 8  # eq. 17 vertices and pairs i<j, eq. 19 vertices
-    assert max(np.linalg.norm(k, 2) for k in design.gains) <= GAIN_BOUND
+    # The minimised design is the smallest gain set for the disk (measured 1.19): twice the
+    # gains, or a design that ignores the gain objective, fails this.
+    k_norms = [float(np.linalg.norm(k, 2)) for k in design.gains]
+    assert 0.8 <= max(k_norms) <= 1.5
+    # The Schur form's certificate, checked independently: K_i Q K_i^T <= kappa I with
+    # kappa <= GAIN_BOUND^2 implies ||K_i||^2 <= GAIN_BOUND^2 since Q >= I.
+    for k in design.gains:
+        assert np.linalg.eigvalsh(k @ design.Q @ k.T)[-1] <= GAIN_BOUND**2 * (1 + 1e-6)
+
+
+def test_gain_bound_bounds_the_gains_not_y(design: FuzzyDesign) -> None:
+    common = dict(theorem=4, disk_q=DISK_Q, disk_r=DISK_R, margin=1e-3)
+    k_max = max(float(np.linalg.norm(k, 2)) for k in design.gains)
+    y_max = max(float(np.linalg.norm(k @ design.Q, 2)) for k in design.gains)
+    assert y_max > 10.0 * k_max  # Q's spread: a bound on Y_i = K_i Q is not one on K_i
+    # A bound just above the gains passes although ||Y_i|| is far above it ...
+    verify_design(design.model, Q=design.Q, gains=design.gains, gain_bound=1.01 * k_max, **common)
+    # ... and one just below them fails, naming the gains.
+    with pytest.raises(InfeasibleDesign, match=r"^verification: gain bound vertex 0 \|\|K_i\|\| "):
+        verify_design(design.model, Q=design.Q, gains=design.gains, gain_bound=0.99 * k_max, **common)
+
+
+def test_gain_bound_below_the_schur_minimum_is_infeasible(model: TSFuzzyModel) -> None:
+    # sqrt(kappa) cannot go below ~2.53 for this disk: a bound of 2 has no solution.
+    with pytest.raises(InfeasibleDesign) as info:
+        synthesize(model, disk_q=DISK_Q, disk_r=DISK_R, gain_bound=2.0)
+    assert info.value.condition == "gain bound" and info.value.status == "infeasible"
+    assert "sqrt(kappa) = 2.5" in str(info.value)
+
+
+def test_verification_needs_q_at_least_identity(design: FuzzyDesign) -> None:
+    # Q scaled by 0.9 still satisfies the homogeneous stability LMIs (margin 0.9e-3 >
+    # 0.5e-3), but not the normalisation Q >= I the gain bound relies on.
+    common = dict(theorem=4, disk_q=DISK_Q, disk_r=DISK_R, gain_bound=GAIN_BOUND, margin=1e-3)
+    with pytest.raises(InfeasibleDesign, match=r"lambda_min\(Q\) \+0\.9\d* < 1 - 1e-06"):
+        verify_design(design.model, Q=0.9 * design.Q, gains=design.gains, **common)
 
 
 def test_gains_document_round_trips(design: FuzzyDesign) -> None:
@@ -142,7 +179,7 @@ def test_infeasible_disk_raises_quickly(model: TSFuzzyModel) -> None:
     assert time.perf_counter() - start < 2.0  # "not 60 s", not a benchmark
     assert info.value.condition == "Theorem 4 (eq. 20)"
     assert info.value.status != "optimal"
-    assert "q=1000, r=1, gain bound 50" in str(info.value)
+    assert "q=1000, r=1, gain bound 4" in str(info.value)
 
 
 def test_optimal_inaccurate_is_a_failure(model: TSFuzzyModel) -> None:
@@ -177,7 +214,7 @@ def test_verification_rejects_a_wrong_solution(design: FuzzyDesign) -> None:
     with pytest.raises(InfeasibleDesign, match=r"lambda_min\(Q\)"):
         verify_design(design.model, Q=-design.Q, gains=design.gains, **common)
     with pytest.raises(InfeasibleDesign, match=r"gain bound vertex"):
-        verify_design(design.model, Q=design.Q, gains=design.gains, **(common | dict(gain_bound=10.0)))
+        verify_design(design.model, Q=design.Q, gains=design.gains, **(common | dict(gain_bound=1.0)))
     # A margin the solution does not have.
     with pytest.raises(InfeasibleDesign, match=r"max eigenvalue .* > -margin/2"):
         verify_design(design.model, Q=design.Q, gains=design.gains, **(common | dict(margin=1.0)))

@@ -44,6 +44,12 @@ N_PREMISES = 3
 N_RULES = 2**N_PREMISES
 
 _EQ_OF_THEOREM = {2: "17", 3: "19", 4: "20"}
+_Q_TOL = 1e-6
+"""Slack on lambda_min(Q) >= 1, for the solver tolerance."""
+# Clarabel's default 1e-8 gap/feasibility tolerances stall one step short on some disks
+# ("AlmostSolved" at a 1.3e-8 relative gap: Q spans 1..~1e3 in the Schur gain-bound
+# block); 1e-7 is still far inside the margin/2 that verify_design checks with numpy.
+_CLARABEL_TOL = {"tol_gap_abs": 1e-7, "tol_gap_rel": 1e-7, "tol_feas": 1e-7}
 
 
 def _three_positive(name: str, values: Sequence[float]) -> tuple[float, float, float]:
@@ -81,10 +87,18 @@ class TSFuzzyModel:
 
     - eq. 10's text makes rule 1 all-Max, but ``h_1 = M^1 M^1 M^1`` is 1 at all-Min; we
       follow the ``h`` products (rule 0 is all-Min, rule 7 all-Max).
-    - the ``mu_2i`` row has 7 entries; the pattern of the ``h`` products
-      (Min, Min, Max, Max, Min, Min, Max, Max) is meant.
+    - the ``mu_3i`` row has 7 entries for 8 rules; the pattern of the ``h`` products
+      (Min x 4, then Max x 4: bit 2 of the 0-based rule) is meant, as for the ``mu_2i``
+      row (Min, Min, Max, Max, Min, Min, Max, Max) and the ``mu_1i`` row (alternating).
     - ``A_i4``'s last row puts ``(Jx - Jy)/Jz * mu_1`` in the ``p`` column, which would give
       ``psi_ddot = a p**2``; eq. 6 has ``a p q``, so the coefficient goes in the ``q`` column.
+
+    - eq. 18 prints the disk region's ``L_11`` with a + sign. The disk ``|s + q| < r`` is
+      ``[[-r, q + s], [q + s*, -r]] < 0``, so ``L_11 = L_22 = -r``; with +r the top-left
+      block ``+r Q`` is positive and the LMI could never hold with Q > 0. Eq. 19's diagonal
+      blocks ``-r Q`` follow the corrected sign (:func:`_lmi_blocks`).
+    - the gain bound of the LMI design is not in the paper as a bound on ``K_i``; see
+      :func:`synthesize` for the Schur form used (``||K_i||^2 <= kappa``).
 
     With this factorisation ``mu_3 = r`` does not enter any ``A_i`` (rules ``i`` and
     ``i ^ 4`` share their vertex system); the 8 rules are kept as in the paper.
@@ -240,8 +254,9 @@ def verify_design(
     """Check a candidate (Q, K_i) against the theorem with numpy alone; raise if it fails.
 
     With ``Y_i = K_i Q``: every LMI of the theorem (eq. 17 vertices and pairs i<j, eq. 19
-    vertices, or both for eq. 20) must have max eigenvalue <= -margin/2; lambda_min(Q) > 0;
-    ``||Y_i||_2 <= gain_bound`` (to solver tolerance); and every vertex closed loop
+    vertices, or both for eq. 20) must have max eigenvalue <= -margin/2;
+    ``lambda_min(Q) >= 1 - 1e-6`` (the normalisation); every ``||K_i||_2 <= gain_bound``
+    (to solver tolerance, on the gains themselves); and every vertex closed loop
     ``A_i + B_i K_i`` must have its poles strictly inside the disk ``|s + q| < r``
     (Theorems 3, 4) or in the open left half plane (Theorem 2).
 
@@ -262,8 +277,9 @@ def verify_design(
     if not (np.all(np.isfinite(q_mat)) and np.all(np.isfinite(k_mat))):
         raise fail("finite solution", "Q or gains contain NaN/inf")
     lambda_min_q = float(np.linalg.eigvalsh(q_mat)[0])
-    if not lambda_min_q > 0.0:
-        raise fail("lambda_min(Q)", f"{lambda_min_q:+.3g} <= 0")
+    # Q >= I is the normalisation the gain bound's Schur form relies on; to solver tolerance.
+    if not lambda_min_q >= 1.0 - _Q_TOL:
+        raise fail("lambda_min(Q)", f"{lambda_min_q:+.6g} < 1 - {_Q_TOL:g}")
 
     a_mat, b_mat = model.vertices()
     # Poles before LMIs: a passing eq. 19 LMI implies them, so checked after it they could
@@ -290,11 +306,12 @@ def verify_design(
             raise fail(label, f"max eigenvalue {top:+.3g} > -margin/2 ({-0.5 * margin:.3g})")
         min_margin = min(min_margin, -top)
 
-    # Q >= I makes ||K_i|| <= ||Y_i|| <= kappa; a relative slack covers solver tolerance.
+    # The gains themselves, not Y_i = K_i Q: ||K_i|| is what the actuators see. A relative
+    # slack covers solver tolerance.
     for i in range(N_RULES):
-        y_norm = float(np.linalg.norm(y_mat[i], 2))
-        if y_norm > gain_bound * (1.0 + 1e-6) + 1e-9:
-            raise fail(f"gain bound vertex {i}", f"||Y_i|| {y_norm:.6g} > {gain_bound:g}")
+        k_norm = float(np.linalg.norm(k_mat[i], 2))
+        if k_norm > gain_bound * (1.0 + 1e-6) + 1e-9:
+            raise fail(f"gain bound vertex {i}", f"||K_i|| {k_norm:.6g} > {gain_bound:g}")
 
     return Verification(
         min_lmi_margin=float(min_margin),
@@ -331,9 +348,14 @@ def synthesize(
     """PDC gains K_i = Y_i Q^-1 from Theorem 2 (eq. 17), 3 (eq. 19) or 4 (eq. 20).
 
     Strictness is imposed as ``LMI <= -margin I``. The LMIs are homogeneous in (Q, Y_i),
-    so ``Q >= I`` fixes the scale; ``[[kappa I, Y_i], [Y_i^T, kappa I]] >= 0`` with
-    ``kappa <= gain_bound`` bounds the gains (``||K_i|| <= ||Y_i|| <= kappa`` since Q >= I),
-    and kappa is minimised: the smallest gains that meet the design. The disk is
+    so ``Q >= I`` fixes the scale. ``[[Q, Y_i^T], [Y_i, kappa I]] >= 0`` is, by the Schur
+    complement, ``K_i Q K_i^T <= kappa I``, so with ``Q >= I`` it gives
+    ``||K_i||_2^2 <= kappa``. kappa is minimised (the smallest gains that meet the design)
+    and the minimum must satisfy ``kappa <= gain_bound**2``, so ``gain_bound`` bounds
+    ``||K_i||_2`` (N m per rad). The bound is checked on the minimum rather than posed as
+    a constraint: the two are equivalent, and a loose ``kappa <= gain_bound**2`` (e.g.
+    9e4 against a minimum of ~84) left Clarabel at "optimal_inaccurate". (Bounding ``||Y_i||`` instead, as an earlier version did, bounds ``K_i Q``:
+    with the spread of Q that bound was ~50 times the gains and constrained nothing.) The disk is
     centred at (-disk_q, 0) with radius disk_r (eq. 18); Theorem 2 does not use it but the
     poles are still reported against it. Theorem 2 alone asks only for stability, so
     smallest gains leave its poles just left of the imaginary axis: use 3 or 4 to fly.
@@ -378,7 +400,7 @@ def synthesize(
     kappa = cp.Variable()
     eye6, eye3 = np.eye(N_STATES), np.eye(N_INPUTS)
     s = [a_c[i] @ q_var + b_c[i] @ y_var[i] for i in range(n)]
-    cons = [q_var >> eye6, kappa <= gain_bound]
+    cons = [q_var >> eye6]
     if theorem in (2, 4):
         cons += [s[i] + s[i].T << -margin * eye6 for i in range(n)]
         for i, j in itertools.combinations(range(n), 2):
@@ -391,15 +413,19 @@ def synthesize(
                 cp.bmat([[-disk_r * q_var, off.T], [off, -disk_r * q_var]])
                 << -margin * np.eye(2 * N_STATES)
             )
+    # [[Q, Y_i^T], [Y_i, kappa I]] >= 0  <=>  K_i Q K_i^T <= kappa I (Schur complement),
+    # and with Q >= I that gives ||K_i||^2 <= kappa: the bound is on the gains themselves.
     for i in range(n):
-        cons.append(cp.bmat([[kappa * eye3, y_var[i]], [y_var[i].T, kappa * eye6]]) >> 0)
+        cons.append(cp.bmat([[q_var, y_var[i].T], [y_var[i], kappa * eye3]]) >> 0)
     problem = cp.Problem(cp.Minimize(kappa), cons)
 
     eq = _EQ_OF_THEOREM[theorem]
     setting = f"disk q={disk_q:g}, r={disk_r:g}, gain bound {gain_bound:g}"
     # Chordal decomposition only splits these small dense cones into more cones: off, the
     # same answer comes ~40 % sooner.
-    options = {"chordal_decomposition_enable": False} if solver.upper() == "CLARABEL" else {}
+    options = (
+        {"chordal_decomposition_enable": False, **_CLARABEL_TOL} if solver.upper() == "CLARABEL" else {}
+    )
     try:
         # cvxpy warns "Solution may be inaccurate" for optimal_inaccurate; that status is
         # a failure here and is reported as one, so the warning would only be noise.
@@ -423,6 +449,14 @@ def synthesize(
             status=status,
         )
 
+    kappa_min = float(kappa.value)
+    if not kappa_min <= gain_bound**2 * (1.0 + 1e-6):
+        raise InfeasibleDesign(
+            f"Theorem {theorem} (eq. {eq}): the gain bound needs sqrt(kappa) = "
+            f"{math.sqrt(max(kappa_min, 0.0)):.4g} > gain_bound {gain_bound:g} for {setting}",
+            condition="gain bound",
+            status="infeasible",
+        )
     q_val = 0.5 * (q_var.value + q_var.value.T)
     k_class = [np.linalg.solve(q_val, y.value.T).T for y in y_var]  # Y Q^-1, Q symmetric
     gains = np.stack([k_class[classes.index(rep[i])] for i in range(N_RULES)])
