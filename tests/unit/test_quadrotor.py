@@ -282,6 +282,34 @@ def test_gyroscopic_term_matches_eq3():
     assert no_rotor.angular_acceleration_radps2[0] == pytest.approx(0.0, abs=1e-12)
 
 
+@pytest.mark.parametrize("seed", range(5))
+def test_euler_coupling_terms_match_eq3_at_nonzero_rates(seed):
+    # Eq. 3 in vector form: J dw/dt = tau - w x (J w) - w x h, h = [0, 0, J_r Omega_r]
+    # (rotor momentum, CCW motors 1 and 2 positive about body +z). Computed here with
+    # numpy from its definition, at rates where both coupling terms are a large part of
+    # dw/dt, so a flipped sign or a swapped inertia difference in either term shows.
+    rng = np.random.default_rng(seed)
+    rates = rng.uniform(1.0, 3.0, 3) * rng.choice([-1.0, 1.0], 3)
+    speeds = W_HOVER + rng.uniform(-80.0, 80.0, 4)
+    quad = Quadrotor(P, position_m=(0.0, 0.0, 5.0), roll_rad=0.1, pitch_rad=-0.2, yaw_rad=0.7,
+                     rates_radps=tuple(rates), motor_speeds_radps=tuple(speeds))
+    j = np.diag(P.inertia_kgm2)
+    forces = P.thrust_coeff_N_per_radps2 * speeds**2
+    tau = (allocation_matrix(P) @ forces)[1:]
+    h = np.array([0.0, 0.0, P.rotor_inertia_kgm2 * (speeds[0] + speeds[1] - speeds[2] - speeds[3])])
+    euler = np.cross(rates, j @ rates)
+    gyro = np.cross(rates, h)
+    expected = np.linalg.solve(j, tau - euler - gyro)
+    np.testing.assert_allclose(quad.angular_acceleration_radps2, expected, rtol=1e-9, atol=1e-9)
+    # Both terms matter at these rates (else the check above could not see their signs).
+    assert np.max(np.abs(np.linalg.solve(j, euler))) > 0.1
+    assert np.max(np.abs(np.linalg.solve(j, gyro))) > 0.01
+    # And the integrator uses the same dw/dt: one short step moves the rates by dt dw/dt.
+    dt = 1e-5
+    quad.step(dt, tuple(speeds))
+    np.testing.assert_allclose((np.array(quad.rates_radps) - rates) / dt, expected, rtol=1e-3, atol=1e-3)
+
+
 # ---------------------------------------------------------------- integration quality
 
 
