@@ -95,3 +95,22 @@ def test_nonfinite_never_reaches_the_output():
     assert all(map(math.isfinite, (sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.thrust)))
     assert sp.thrust == PARAMS.hover_thrust
     assert pid.integral_mps2 == (0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize(("yaw_measured", "yaw_ref"), [(0.0, 0.6), (1.2, 0.9), (3.0, -3.0)])
+def test_roll_pitch_are_for_the_yaw_that_is_sent(yaw_measured, yaw_ref):
+    # The autopilot tracks (roll, pitch, yaw_ref) as one attitude, so the thrust it
+    # produces points along R(yaw_ref, pitch, roll) e_z: that must give the PID's
+    # acceleration, whatever the measured yaw is during a turn.
+    pid = PositionPID(PARAMS)
+    ref = PositionReference((0.3, -0.2, 1.1), yaw_rad=yaw_ref)
+    sp = pid.update(0.01, position_m=(0.0, 0.0, 1.0), velocity_mps=(0.0, 0.0, 0.0), yaw_rad=yaw_measured,
+                    reference=ref)
+    assert sp.yaw_rad == yaw_ref
+    # The acceleration the PID asks for, from its definition (first step, no saturation).
+    e = (0.3, -0.2, 0.1)
+    a_d = tuple(kp * ei + ki * ei * 0.01 for kp, ki, ei in zip(
+        (PARAMS.kp_xy_per_s2, PARAMS.kp_xy_per_s2, PARAMS.kp_z_per_s2),
+        (PARAMS.ki_xy_per_s3, PARAMS.ki_xy_per_s3, PARAMS.ki_z_per_s3), e))
+    got = eq3_accel(sp.roll_rad, sp.pitch_rad, sp.yaw_rad, sp.thrust / PARAMS.hover_thrust * GRAVITY_MPS2)
+    assert got == pytest.approx(a_d, abs=1e-9)

@@ -6,8 +6,11 @@ over the fuzzy attitude loop. Here the PID gives a desired acceleration
     a_d = a_ff + K_p (x_ref - x) + K_i int (x_ref - x) dt + K_d (v_ref - v)
 
 which, with gravity, is the specific force the rotors must produce. Its direction sets
-roll and pitch for the current yaw (inverting eq. 3's translational rows), its size the
-collective thrust, normalised as PX4 does: thrust = hover_thrust |f| / g.
+roll and pitch for the yaw that is sent with them (the reference yaw: the autopilot
+tracks the whole attitude (roll, pitch, yaw_ref), so roll and pitch computed for the
+measured yaw would tilt the thrust toward a direction rotated by the yaw error), by
+inverting eq. 3's translational rows; its size sets the collective thrust, normalised
+as PX4 does: thrust = hover_thrust |f| / g.
 """
 
 from __future__ import annotations
@@ -96,7 +99,9 @@ class PositionPID:
     """Position PID with a clamped integrator (anti-windup) and acceleration limits.
 
     Step signature: ``update(dt_s, *, position_m, velocity_mps, yaw_rad, reference)``
-    -> :class:`AttitudeTarget`.
+    -> :class:`AttitudeTarget`. Roll and pitch are for ``reference.yaw_rad``, the yaw
+    the target carries; the measured ``yaw_rad`` is only the fallback yaw of the level
+    target sent when an input is not finite.
     """
 
     def __init__(self, params: PositionPIDParams) -> None:
@@ -142,7 +147,7 @@ class PositionPID:
             a[1] *= p.accel_max_xy_mps2 / h
         a[2] = _clip(a[2], -p.accel_max_z_mps2, p.accel_max_z_mps2)
         roll, pitch, thrust = attitude_from_accel(
-            (a[0], a[1], a[2]), yaw_rad, tilt_max_rad=p.tilt_max_rad, hover_thrust=p.hover_thrust
+            (a[0], a[1], a[2]), reference.yaw_rad, tilt_max_rad=p.tilt_max_rad, hover_thrust=p.hover_thrust
         )
         if not all(map(math.isfinite, (roll, pitch, thrust, reference.yaw_rad, reference.yaw_rate_radps))):
             # A non-finite estimate or reference must not reach the motors: level out at
