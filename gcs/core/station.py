@@ -353,6 +353,15 @@ class Station:
         an = ref.speed_mps * ref.speed_mps * k
         return (ref.accel_mps2 * c - an * s, ref.accel_mps2 * s + an * c)
 
+    def _leader_yaw_accel(self, t_s: float, dt_s: float = 0.02) -> float:
+        """The leader's planned yaw acceleration d(v kappa)/dt (central difference over
+        the plan, which is smooth where a mocap second derivative is not)."""
+        if self._coop_t0 is None or self.mission.phase != Phase.COOPERATIVE:
+            return 0.0
+        w = [(r.speed_mps * self.path.curvature_at(r.s_m)) for r in
+             (self.profile.reference_at(t_s - self._coop_t0 + h) for h in (-dt_s, dt_s))]
+        return (w[1] - w[0]) / (2.0 * dt_s)
+
     def _formation(self, t_s: float, f: _Follower, e: BodyEstimate, leader: BodyEstimate) -> FormationReference:
         ref = formation_reference(
             f.formation,
@@ -363,6 +372,7 @@ class Station:
             follower_xy_m=(e.position_m[0], e.position_m[1]),
             previous_direction=f.direction,
             leader_accel_mps2=self._leader_accel(t_s),
+            leader_yaw_accel_radps2=self._leader_yaw_accel(t_s),
         )
         f.direction = ref.direction
         return ref

@@ -52,3 +52,45 @@ def test_offset_mode_rotates_with_leader_and_feeds_forward_rigid_velocity():
     # v = v_L + w x r, r = (-0.2, -0.5): w x r = (0.4*0.5, -0.4*0.2)
     assert (r.vx_mps, r.vy_mps) == pytest.approx((0.2, 0.3 - 0.08))
     assert r.z_m == 1.5
+
+
+def test_offset_feed_forward_is_the_exact_derivative_of_the_offset_point_on_a_turning_leader():
+    # A leader on a curve whose turn rate itself changes (alpha != 0, as at the inflection
+    # of an S): the offset point's velocity and acceleration, differentiated numerically
+    # from its positions, must equal the feed-forward, whose acceleration carries the
+    # centripetal -w^2 r and the angular-acceleration alpha z x r terms.
+    p = FormationParams(mode="offset", distance_m=0.0, offset_m=(0.0, 0.6), height_m=1.0)
+
+    def leader(t):
+        # yaw(t) = 0.3 t + 0.4 t^2, position a polynomial path: all derivatives exact.
+        return (0.5 * t + 0.1 * t**3, -0.2 * t**2, 0.3 * t + 0.4 * t**2), (0.5 + 0.3 * t**2, -0.4 * t), 0.3 + 0.8 * t, (0.6 * t, -0.4), 0.8
+
+    def at(t):
+        (x, y, yaw), vel, rate, acc, alpha = leader(t)
+        return formation_reference(
+            p, leader_xy_m=(x, y), leader_yaw_rad=yaw, leader_velocity_mps=vel, leader_yaw_rate_radps=rate,
+            follower_xy_m=(0.0, 0.0), leader_accel_mps2=acc, leader_yaw_accel_radps2=alpha,
+        )
+
+    t, h = 0.7, 1e-4
+    before, now, after = at(t - h), at(t), at(t + h)
+    assert ((after.x_m - before.x_m) / (2 * h), (after.y_m - before.y_m) / (2 * h)) == pytest.approx(
+        (now.vx_mps, now.vy_mps), abs=1e-6)
+    assert ((after.vx_mps - before.vx_mps) / (2 * h), (after.vy_mps - before.vy_mps) / (2 * h)) == pytest.approx(
+        (now.ax_mps2, now.ay_mps2), abs=1e-6)
+    # The angular-acceleration term matters here: without it the acceleration is off.
+    no_alpha = formation_reference(
+        p, leader_xy_m=leader(t)[0][:2], leader_yaw_rad=leader(t)[0][2], leader_velocity_mps=leader(t)[1],
+        leader_yaw_rate_radps=leader(t)[2], follower_xy_m=(0.0, 0.0), leader_accel_mps2=leader(t)[3],
+    )
+    assert math.hypot(no_alpha.ax_mps2 - now.ax_mps2, no_alpha.ay_mps2 - now.ay_mps2) == pytest.approx(0.8 * 0.6)
+
+
+def test_eq5_feed_forward_is_the_leaders():
+    # Documented choice (module docstring): eq. 5 is neutral along the leash circle, so
+    # the leash rotation is not fed forward; the leader's velocity and acceleration are.
+    r = formation_reference(
+        EQ5, leader_xy_m=(0.0, 0.0), leader_yaw_rad=0.0, leader_velocity_mps=(0.3, 0.1), leader_yaw_rate_radps=0.9,
+        follower_xy_m=(-1.0, 0.2), leader_accel_mps2=(0.05, 0.2), leader_yaw_accel_radps2=2.0,
+    )
+    assert (r.vx_mps, r.vy_mps, r.ax_mps2, r.ay_mps2) == (0.3, 0.1, 0.05, 0.2)
