@@ -567,6 +567,19 @@ class MavlinkLink:
         )
 
     def uav_status(self) -> UavStatus:
-        """What the station consumes."""
-        s = self.status()
-        return UavStatus(connected=s.connected, armed=s.armed, offboard=s.offboard, landed=s.landed)
+        """What the station consumes: :meth:`status`'s connected, armed, offboard and
+        landed, computed alone. It runs every cycle before the setpoint is sent, and the
+        full status (telemetry decoding, link quality, counters) cost several times more."""
+        now = time.monotonic_ns()
+        with self._lock:
+            hb_ns, autopilot, vtype = self._hb_ns, self._autopilot, self._vehicle_type
+            base_mode, custom_mode = self._base_mode, self._custom_mode
+            ess = self._latest.get("EXTENDED_SYS_STATE")
+        has_hb = hb_ns != 0
+        armed = has_hb and bool(base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
+        return UavStatus(
+            connected=has_hb and (now - hb_ns) * 1e-9 < self.heartbeat_timeout_s,
+            armed=armed,
+            offboard=has_hb and mode_accepts_setpoints(autopilot, vtype, custom_mode),
+            landed=landed(ess[0].landed_state if ess else None, armed),
+        )
