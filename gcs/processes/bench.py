@@ -83,6 +83,10 @@ def bench_simulate(cfg: Config, *, runs: int) -> tuple[float, list[int]]:
     for i in range(runs):
         c: list[int] = []
         res = simulate(cfg, cycle_ns=c)
+        if not res.completed:
+            # A run that aborted early says nothing about speed (its real-time factor is
+            # over a fraction of a second): a benchmark of it is an error, not a figure.
+            raise RuntimeError(f"bench: the scenario did not complete: {res.metrics['failsafes'][:1]}")
         factors.append(res.metrics["realtime_factor"])
         if i == 0:
             cycles = c
@@ -187,6 +191,8 @@ def format_report(doc: dict) -> str:
         by = doc["mocap_to_setpoint_ms"].get("by_vehicle", {})
         for k, d in by.items():
             lines.append(f"{'mocap_to_setpoint_ms ' + k:<32}{d['p50']:>12.3f}  p50, p99 {d['p99']:.3f} ms ({d['samples']} samples)")
+        for k, d in doc["mocap_to_setpoint_ms"].get("stages", {}).items():
+            lines.append(f"{'  stage ' + k:<32}{d['p50']:>12.3f}  p50, p99 {d['p99']:.3f} ms")
     lines.append("scale (followers: GCS cycle p99 us, simulate real-time factor):")
     for row in doc["scale"]:
         lines.append(f"  {row['followers']:>2}: {row['gcs_cycle_us_p99']:9.1f} us  {row['simulate_realtime_factor']:7.1f} x")
