@@ -156,11 +156,13 @@ class StationDriver:
             self.t_end_s = t_s
         for ev in out.events:
             self.event(ev)
-        if self.truth is not None:
+        logging_rows = self.recorder is not None or bool(self.loggers)
+        if self.truth is not None and (logging_rows or out.phase == Phase.COOPERATIVE):
+            # Truth is read only for what uses it: the score and the logs.
             self.latest_truth = self.truth.truth()
         if out.phase == Phase.COOPERATIVE:
             self._score(t_s, out)
-        row = self.telemetry_row(t_s, out) if self.recorder is not None or self.loggers else None
+        row = self.telemetry_row(t_s, out) if logging_rows else None
         if self.recorder is not None:
             self.recorder.telemetry(row)
         return row
