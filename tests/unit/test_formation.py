@@ -27,7 +27,8 @@ def test_eq5_on_the_leader_follower_line_at_distance_L():
     assert math.hypot(r.x_m - 1.0, r.y_m - 2.0) == pytest.approx(0.5)
     assert r.yaw_rad == pytest.approx(0.3)  # psi_RF = psi_L
     assert r.z_m == 1.0
-    assert (r.vx_mps, r.vy_mps) == (0.2, 0.1)
+    # v_L + w z x (L d), L d = (0.3, 0.4): the leash turns with the leader.
+    assert (r.vx_mps, r.vy_mps) == pytest.approx((0.2 - 0.05 * 0.4, 0.1 + 0.05 * 0.3))
     assert r.yaw_rate_radps == 0.05
 
 
@@ -86,11 +87,14 @@ def test_offset_feed_forward_is_the_exact_derivative_of_the_offset_point_on_a_tu
     assert math.hypot(no_alpha.ax_mps2 - now.ax_mps2, no_alpha.ay_mps2 - now.ay_mps2) == pytest.approx(0.8 * 0.6)
 
 
-def test_eq5_feed_forward_is_the_leaders():
-    # Documented choice (module docstring): eq. 5 is neutral along the leash circle, so
-    # the leash rotation is not fed forward; the leader's velocity and acceleration are.
+def test_eq5_feed_forward_rotates_the_leash_with_the_leader():
+    # r = L d = 0.5 * (-1, 0) behind a leader turning at w = 0.8, alpha = 2: the leash
+    # point moves as if fixed in the leader's frame (module docstring).
     r = formation_reference(
-        EQ5, leader_xy_m=(0.0, 0.0), leader_yaw_rad=0.0, leader_velocity_mps=(0.3, 0.1), leader_yaw_rate_radps=0.9,
-        follower_xy_m=(-1.0, 0.2), leader_accel_mps2=(0.05, 0.2), leader_yaw_accel_radps2=2.0,
+        EQ5, leader_xy_m=(0.0, 0.0), leader_yaw_rad=0.0, leader_velocity_mps=(0.3, 0.1), leader_yaw_rate_radps=0.8,
+        follower_xy_m=(-1.0, 0.0), leader_accel_mps2=(0.05, 0.2), leader_yaw_accel_radps2=2.0,
     )
-    assert (r.vx_mps, r.vy_mps, r.ax_mps2, r.ay_mps2) == (0.3, 0.1, 0.05, 0.2)
+    rx, ry = -0.5, 0.0
+    assert (r.x_m, r.y_m) == pytest.approx((rx, ry))
+    assert (r.vx_mps, r.vy_mps) == pytest.approx((0.3 - 0.8 * ry, 0.1 + 0.8 * rx))  # (0.3, -0.3)
+    assert (r.ax_mps2, r.ay_mps2) == pytest.approx((0.05 - 2.0 * ry - 0.64 * rx, 0.2 + 2.0 * rx - 0.64 * ry))

@@ -13,20 +13,22 @@ last good direction is kept, and with none yet, the one behind the leader's head
 
 The second mode is a fixed offset in the leader's body frame (x forward, y left).
 
-Feed-forward. In offset mode, with ``r`` the body offset rotated into the world,
-``omega`` and ``alpha`` the leader's yaw rate and yaw acceleration and ``z x`` the
-planar cross product with e_z, the offset point's exact derivatives are
+Feed-forward. With ``r`` the leader->reference vector, ``omega`` and ``alpha`` the
+leader's yaw rate and yaw acceleration and ``z x`` the planar cross product with e_z:
 
     v_ref = v_L + omega z x r
     a_ref = a_L + alpha z x r - omega**2 r      (angular-acceleration and centripetal terms)
 
-In eq. 5 mode the feed-forward is the leader's own (v_L, a_L). The leash direction d
-rotates at whatever rate the follower moves around the leader; eq. 5 is neutral along
-the circle of radius L, so feeding that rotation forward only removes the damping of
-the motion along it. Both forms were measured on an S-shaped lap at 0.5 m/s (issue 11):
-the exact rotation ``d_dot = (I - d d^T)(v_F - v_L)/|x_F - x_L|`` raised the eq. 5
-follower's max y error from 1.4 to 2.4 cm, the leader's rotation ``omega z x d`` to
-2.7 cm (and the default scenario's x error from 1.5 to 1.9 cm); so neither is used.
+In offset mode r is the body offset rotated into the world, and these are the offset
+point's exact derivatives. In eq. 5 mode r = L d, and the leash direction d is taken
+to rotate with the leader (``d_dot = omega z x d``). Eq. 5 is neutral along the circle
+of radius L: its exact derivative, ``d_dot = (I - d d^T)(v_F - v_L) / |x_F - x_L|``,
+is the follower's own motion around the leader, and feeding it forward only removes
+the damping of that motion. Measured on the default scenario (issue 11): with the
+leader's feed-forward alone the follower kept its *world* bearing while the UGV turned
+~55 deg, ending almost beside it (along/cross error 27/31 cm from the point L behind);
+with the leash rotating with the leader, 4.5/16 cm, for a radial x error of 1.9 instead
+of 1.5 cm.
 """
 
 from __future__ import annotations
@@ -79,9 +81,10 @@ def formation_reference(
 ) -> FormationReference:
     """The follower's reference x_RF, psi_RF (eq. 5) and its feed-forward.
 
-    Offset mode: velocity and acceleration feed-forward include the leader's turning,
-    ``v_L + omega z x r`` and ``a_L + alpha z x r - omega**2 r`` (module docstring);
-    eq. 5 mode: the leader's (v_L, a_L). ``leader_yaw_accel_radps2`` is alpha.
+    Velocity and acceleration feed-forward include the leader's turning,
+    ``v_L + omega z x r`` and ``a_L + alpha z x r - omega**2 r``, with r the offset point
+    or ``L d`` (eq. 5; the leash rotating with the leader, see the module docstring).
+    ``leader_yaw_accel_radps2`` is alpha.
     """
     xl, yl = leader_xy_m
     vxl, vyl = leader_velocity_mps
@@ -99,17 +102,18 @@ def formation_reference(
         else:
             direction = (-math.cos(leader_yaw_rad), -math.sin(leader_yaw_rad))
         L = params.distance_m
+        rx, ry = L * direction[0], L * direction[1]
         return FormationReference(
-            x_m=xl + L * direction[0],
-            y_m=yl + L * direction[1],
+            x_m=xl + rx,
+            y_m=yl + ry,
             z_m=params.height_m,
             yaw_rad=leader_yaw_rad,
-            vx_mps=vxl,
-            vy_mps=vyl,
+            vx_mps=vxl - w * ry,
+            vy_mps=vyl + w * rx,
             yaw_rate_radps=w,
             direction=direction,
-            ax_mps2=axl,
-            ay_mps2=ayl,
+            ax_mps2=axl - alpha * ry - w * w * rx,
+            ay_mps2=ayl + alpha * rx - w * w * ry,
         )
     c, s = math.cos(leader_yaw_rad), math.sin(leader_yaw_rad)
     fx, fy = params.offset_m
