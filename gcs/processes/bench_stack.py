@@ -106,6 +106,41 @@ def latencies_ms(trace: dict[str, list[list]], *, ugv: str, uavs: list[str]) -> 
     return out
 
 
+def stages_ms(trace: dict[str, list[list]], *, uav: str) -> dict[str, list[float]]:
+    """The mocap -> setpoint path of one UAV cut at the GCS's trace points, in ms:
+    ``zenoh`` (mocap publish -> the frame's completing arrival at the GCS), ``wake``
+    (-> the cycle's start), ``cycle`` (-> the setpoint sent), ``mavlink`` (-> the UAV's
+    receipt). Frames whose cycle sent no setpoint (not flying yet) count in none."""
+    pub = {p[1]: p[2] for p in trace.get("mocap", []) if p[0] == "pub"}
+    pts = sorted((p[2], p[1]) for p in trace.get(uav, []) if p[0] == "sp")
+    times, seqs = [t for t, _ in pts], [s for _, s in pts]
+    sp_seq = {}
+    for p in trace.get("gcs", []):
+        if p[0] == "cycle" and p[1] >= 0 and len(p) > 4:
+            sp_seq.setdefault(p[1], p[4])
+    out: dict[str, list[float]] = {"zenoh": [], "wake": [], "cycle": [], "mavlink": []}
+    seen: set[int] = set()
+    for p in trace.get("gcs", []):
+        if p[0] != "stage":
+            continue
+        frame, trigger, begin, sent = p[1:5]
+        if frame < 0 or frame in seen or frame not in pub or sent < begin or not trigger:
+            continue
+        seen.add(frame)
+        i = bisect.bisect_left(times, sent - 1_000_000)
+        while i < len(times) and times[i] - sent < 50_000_000:
+            if seqs[i] == sp_seq.get(frame):
+                break
+            i += 1
+        else:
+            continue
+        out["zenoh"].append((trigger - pub[frame]) / 1e6)
+        out["wake"].append((begin - trigger) / 1e6)
+        out["cycle"].append((sent - begin) / 1e6)
+        out["mavlink"].append((times[i] - sent) / 1e6)
+    return out
+
+
 def run_traced(cfg: Config, *, viewer: bool, duration_s: float | None = None,
                mcap: bool = True) -> tuple[float, dict, pathlib.Path]:
     """One ``tandem run`` with tracing; returns (stack CPU %, trace, run folder).
@@ -144,6 +179,7 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
     cpu_nv, cpu_v, lat_all = [], [], []
     loop_nv, loop_v, loop_off = [], [], []
     per_vehicle: dict[str, list[float]] = {}
+    stages: dict[str, list[float]] = {}
     uavs = [f.name for f in cfg.team.followers]
     for _ in range(runs):
         cpu, trace, run = run_traced(cfg, viewer=False)
@@ -153,6 +189,9 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
         for k, v in lat.items():
             per_vehicle.setdefault(k, []).extend(v)
             lat_all.extend(v)
+        if uavs:
+            for k, v in stages_ms(trace, uav=uavs[0]).items():
+                stages.setdefault(k, []).extend(v)
         # The same run without run.mcap, interleaved so both see the same machine load.
         _, _, run = run_traced(cfg, viewer=False, mcap=False)
         loop_off.append(_gcs_loop(run))
@@ -172,6 +211,9 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
             "samples": len(lat_all),
             "by_vehicle": {k: {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)), "samples": len(v)}
                            for k, v in per_vehicle.items() if v},
+            # The first UAV's path cut at the GCS's trace points (stages_ms).
+            "stages": {k: {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)), "samples": len(v)}
+                       for k, v in stages.items() if v},
         },
         "stack_cpu_percent": {
             "no_viewer": statistics.median(cpu_nv),

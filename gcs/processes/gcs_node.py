@@ -242,7 +242,7 @@ class Gcs:
                             samples.extend(got)
                             for p in got:
                                 arrival[id(p)] = sub.last_arrival_ns
-                    loop.begin(trigger_ns)
+                    begin_ns = loop.begin(trigger_ns)
                     now_ns = time.monotonic_ns()
                     t = now_ns / 1e9
                     # --- stop requests: each one a safe shutdown, never an exit in the air
@@ -273,8 +273,14 @@ class Gcs:
                         elif ev.kind == "failsafe":
                             print(f"gcs: failsafe {ev.data['kind']}: {ev.data['detail']}", flush=True)
                     if trace.enabled:
-                        trace("cycle", max((p.seq for p in samples), default=-1), ugv_link.seq,
+                        frame_seq = max((p.seq for p in samples), default=-1)
+                        trace("cycle", frame_seq, ugv_link.seq,
                               time.monotonic_ns(), *(links[f.name].last_setpoint_seq for f in cfg.team.followers))
+                        # Where a frame's time goes inside the GCS (tandem bench's stage split):
+                        # its completing arrival, the cycle's start, the first UAV setpoint sent.
+                        first = links[cfg.team.followers[0].name] if cfg.team.followers else None
+                        trace("stage", frame_seq, trigger_ns or 0, begin_ns,
+                              first.last_setpoint_ns if first is not None else 0)
                     loop.end()
                     # --- after the cycle's outputs are on the wire
                     if self.viewer is not None:

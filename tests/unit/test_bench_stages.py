@@ -1,0 +1,37 @@
+"""tandem bench's stage split of the mocap -> setpoint path (bench_stack.stages_ms):
+each frame's time cut at the GCS's trace points, once per frame, only for cycles that
+sent a setpoint, matched to the UAV's receipt by the setpoint's MAVLink seq."""
+
+from gcs.processes.bench_stack import latencies_ms, stages_ms
+
+MS = 1_000_000
+
+
+def _trace():
+    return {
+        "mocap": [["pub", 1, 100 * MS], ["pub", 2, 110 * MS], ["pub", 3, 120 * MS]],
+        # frame, drive seq, t after the cycle, the UAV setpoint's seq
+        "gcs": [
+            ["cycle", 1, 1, 102 * MS, 7], ["stage", 1, 101 * MS, 101 * MS + MS // 10, 101 * MS + MS // 2],
+            ["cycle", 1, 2, 103 * MS, 8], ["stage", 1, 102 * MS, 102 * MS + MS // 10, 102 * MS + MS // 2],
+            ["cycle", 2, 3, 112 * MS, 8], ["stage", 2, 111 * MS, 111 * MS + MS // 10, 0],  # no setpoint sent
+            ["cycle", -1, 4, 113 * MS, 8], ["stage", -1, 0, 113 * MS, 0],  # a watchdog cycle
+        ],
+        "uav1": [["sp", 7, 101 * MS + 800_000], ["sp", 8, 102 * MS + 900_000]],
+        "ugv1": [["drive", 1, 101 * MS + 700_000]],
+    }
+
+
+def test_stages_split_the_latency_once_per_frame():
+    st = stages_ms(_trace(), uav="uav1")
+    assert {k: len(v) for k, v in st.items()} == {"zenoh": 1, "wake": 1, "cycle": 1, "mavlink": 1}
+    assert st["zenoh"][0] == 1.0 and st["wake"][0] == 0.1 and st["cycle"][0] == 0.4
+    assert abs(st["mavlink"][0] - 0.3) < 1e-12
+    total = latencies_ms(_trace(), ugv="ugv1", uavs=["uav1"])["uav1"][0]
+    assert abs(sum(v[0] for v in st.values()) - total) < 1e-12  # the stages add up to the figure
+
+
+def test_a_setpoint_the_uav_never_received_counts_in_no_stage():
+    tr = _trace()
+    tr["uav1"] = [["sp", 9, 101 * MS + 800_000]]
+    assert all(not v for v in stages_ms(tr, uav="uav1").values())
