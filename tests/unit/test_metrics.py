@@ -16,7 +16,8 @@ STRAIGHT = Path.from_waypoints([[0.0, 0.0], [10.0, 0.0]], spacing_m=0.01)
 ABOVE = FormationParams(mode="offset", distance_m=0.0, offset_m=(0.0, 0.0), height_m=1.0)
 """The reference right above the car, 1 m up: x_RF = the car's x, y."""
 
-UAV_KEYS = ("x_max_m", "y_max_m", "z_max_m", "xy_rms_m", "yaw_max_deg", "roll_max_deg", "pitch_max_deg")
+UAV_KEYS = ("x_max_m", "y_max_m", "z_max_m", "xy_rms_m", "along_max_m", "cross_max_m", "yaw_max_deg",
+            "roll_max_deg", "pitch_max_deg")
 UGV_KEYS = ("lateral_max_m", "lateral_rms_m", "longitudinal_max_m", "longitudinal_rms_m")
 
 
@@ -157,3 +158,57 @@ def test_metrics_table_lists_every_figure_beside_the_paper_bound():
     assert by_name["realtime_factor"].split()[1] == "60.0000"
     assert by_name["failsafes"].split()[1] == "2"
     assert len(lines) == 1 + len(UGV_KEYS) + len(UAV_KEYS) + 4
+
+
+def test_scoring_does_not_use_the_controllers_formation_reference(monkeypatch):
+    # A wrong eq. 5 in the controller must show in the score: metrics computes x_RF from
+    # the paper's definition itself, so corrupting the controller's function changes nothing.
+    import gcs.core.control.formation as formation
+
+    def wrong(*args, **kwargs):
+        raise AssertionError("metrics must not call the controller's formation_reference")
+
+    monkeypatch.setattr(formation, "formation_reference", wrong)
+    # And any name metrics may have imported it under (raising=False: absent is fine).
+    import gcs.core.metrics as metrics_mod
+
+    monkeypatch.setattr(metrics_mod, "formation_reference", wrong, raising=False)
+    eq5 = FormationParams(mode="eq5", distance_m=0.5, offset_m=(0.0, 0.0), height_m=1.0)
+    acc = MetricsAccumulator(STRAIGHT, {"uav1": eq5})
+    # Leader at (2, 0), follower 1 m away along (-0.6, 0.8).
+    drive(acc, [(0.0, 2.0, 0.0, 0.0, 2.0, {"uav1": ((2.0 - 0.6, 0.8, 1.0), (0.0, 0.0, 0.0))})])
+    u = acc.series.uav["uav1"]
+    # |(-0.6, 0.8)| = 1: x_RF = leader + 0.5 (-0.6, 0.8).
+    assert u["ref_xy"][0] == pytest.approx((2.0 - 0.3, 0.4))
+    assert (u["ex"][0], u["ey"][0]) == pytest.approx((-0.3, 0.4))
+
+
+def test_eq5_lag_around_the_ugv_shows_in_along_and_cross_not_in_x_y():
+    # The eq. 5 follower exactly L from the car but beside it (left), not behind: x/y error
+    # is zero (the reference is on its own line), along/cross from the point L behind is
+    # (+L, +L): it is L ahead of that point and L to its left.
+    eq5 = FormationParams(mode="eq5", distance_m=0.5, offset_m=(0.0, 0.0), height_m=1.0)
+    acc = MetricsAccumulator(STRAIGHT, {"uav1": eq5})
+    drive(acc, [(0.0, 3.0, 0.0, 0.0, 3.0, {"uav1": ((3.0, 0.5, 1.0), (0.0, 0.0, 0.0))})])
+    u = acc.series.uav["uav1"]
+    assert (u["ex"][0], u["ey"][0]) == pytest.approx((0.0, 0.0), abs=1e-12)
+    assert (u["e_along"][0], u["e_cross"][0]) == pytest.approx((0.5, 0.5))
+    s = acc.summary()["followers"]["uav1"]
+    assert s["x_max_m"] == pytest.approx(0.0, abs=1e-12) and s["along_max_m"] == pytest.approx(0.5)
+    assert s["cross_max_m"] == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.9, -2.4])
+def test_along_and_cross_track_are_the_offset_error_on_the_ugv_heading(yaw):
+    # Offset mode, UGV heading yaw: a UAV 0.04 m ahead of and 0.03 m to the right of its
+    # offset point (in the UGV's frame) scores along +0.04, cross -0.03 at any heading,
+    # while its world x/y errors are that vector rotated by the heading.
+    side = FormationParams(mode="offset", distance_m=0.0, offset_m=(-0.2, 0.6), height_m=1.0)
+    acc = MetricsAccumulator(STRAIGHT, {"uav1": side})
+    c, s = math.cos(yaw), math.sin(yaw)
+    ref = (1.0 + c * -0.2 - s * 0.6, 0.0 + s * -0.2 + c * 0.6)
+    err = (c * 0.04 - s * -0.03, s * 0.04 + c * -0.03)
+    drive(acc, [(0.0, 1.0, 0.0, yaw, 1.0, {"uav1": ((ref[0] + err[0], ref[1] + err[1], 1.0), (0.0, 0.0, yaw))})])
+    u = acc.series.uav["uav1"]
+    assert (u["ex"][0], u["ey"][0]) == pytest.approx(err, abs=1e-12)
+    assert (u["e_along"][0], u["e_cross"][0]) == pytest.approx((0.04, -0.03), abs=1e-12)
