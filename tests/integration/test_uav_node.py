@@ -568,6 +568,7 @@ def test_vision_loss_in_position_flight_descends_and_disarms(write_config, spawn
         assert t_lost - t_cut < 0.5 + 0.3  # the 0.5 s vision timeout
         hb = c.wait("HEARTBEAT", lambda m: custom(m) == PX4_AUTO_LAND, since=t_cut, timeout_s=2.0)
         assert hb is not None and hb.system_status == ml.MAV_STATE_CRITICAL  # DESCEND shows as AUTO.LAND
+        t_failsafe = next(t for t, m in c.messages["HEARTBEAT"] if m is hb)
         status = c.wait("SYS_STATUS", since=t_cut + 0.6, timeout_s=2.0)
         assert not status.onboard_control_sensors_health & ml.MAV_SYS_STATUS_SENSOR_VISION_POSITION
         # Level, descending on the barometer at about MPC_LAND_SPEED, then down and disarmed.
@@ -576,8 +577,17 @@ def test_vision_loss_in_position_flight_descends_and_disarms(write_config, spawn
         assert wait_until_truth(truth, lambda t: t.position_m[2] < 0.005, 3.0)
         hb = c.wait("HEARTBEAT", lambda m: not m.base_mode & ml.MAV_MODE_FLAG_SAFETY_ARMED, since=t_cut, timeout_s=4)
         assert hb is not None
-        # The setpoint stream never took it back: the failsafe holds until the user acts.
-        assert custom(hb) == PX4_AUTO_LAND or custom(hb) == PX4_OFFBOARD
+        # The setpoint stream never took it back: while armed, every heartbeat since the
+        # failsafe began shows AUTO.LAND, none OFFBOARD. The disarm ends the failsafe (as
+        # in PX4; commander.py) and shows the user's mode again, and the stream, still
+        # running for 1 s more, neither re-arms it nor changes that.
+        time.sleep(1.0)
+        beats = [(bool(m.base_mode & ml.MAV_MODE_FLAG_SAFETY_ARMED), custom(m)) for m in c.since("HEARTBEAT", t_failsafe)]
+        armed = [mode for is_armed, mode in beats if is_armed]
+        disarmed = [mode for is_armed, mode in beats if not is_armed]
+        assert armed and set(armed) == {PX4_AUTO_LAND}, beats
+        assert len(disarmed) >= 2 and set(disarmed) == {PX4_OFFBOARD}, beats
+        assert beats.index((False, PX4_OFFBOARD)) == len(armed), beats  # never armed again
         stream.halt()
     finally:
         if feeder is not None and feeder.is_alive():
