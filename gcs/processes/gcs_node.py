@@ -49,13 +49,6 @@ _PARTIAL_FRAME_WAIT_NS = 2_000_000
 _LINGER_S = 0.5
 _STATUS_HZ = 5.0
 _VIEWER_SWITCH_INTERVAL_S = 0.0005
-# The GCS's background threads (run.mcap's writer, each MAVLink reader's pure-Python
-# parser) run Python for hundreds of microseconds at a time. A mocap sample's Zenoh
-# callback, and then the woken loop, each wait for the GIL for up to the switch
-# interval when one of them holds it; CPython's default 5 ms showed in the
-# mocap -> setpoint p99 (tandem bench's stages: arrival p99 2.5-4.7 ms at 5 ms,
-# 2.4-2.7 ms at 0.5 ms).
-_SWITCH_INTERVAL_S = 0.0005
 
 
 @dataclass
@@ -176,8 +169,6 @@ class Gcs:
         t = time.monotonic()
         driver: StationDriver | None = None
         run_logs: list = []  # run.mcap (gcs.adapters.mcap_log), closed in the finally
-        old_switch_s = sys.getswitchinterval()
-        sys.setswitchinterval(min(old_switch_s, _SWITCH_INTERVAL_S))
         try:
             with Bus(zenoh_settings(cfg, role="gcs"), deployment=cfg.deployment.name, node="gcs") as bus:
                 k = bus.keys
@@ -341,7 +332,6 @@ class Gcs:
                     rec.event(t, "stopped", {"reason": self.stop_reason})
                 time.sleep(0.05)  # let the last commands leave before the sockets close
         finally:
-            sys.setswitchinterval(old_switch_s)
             trace.close()
             for link in links.values():
                 link.close()
