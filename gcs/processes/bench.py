@@ -24,8 +24,8 @@ SCHEMA = "tandem.bench.v1"
 
 TARGETS = {
     "gcs_cycle_us.p99": ("<=", 1000.0),
-    "mocap_to_setpoint_ms.p50": ("<=", 1.0),
-    "mocap_to_setpoint_ms.p99": ("<=", 3.0),
+    "mocap_to_setpoint_ms.p50": ("<=", 0.7),
+    "mocap_to_setpoint_ms.p99": ("<=", 2.5),
     "simulate_realtime_factor": (">=", 50.0),
     "lmi_synthesis_s.cold": ("<=", 0.5),
     "stack_cpu_percent.no_viewer": ("<=", 60.0),
