@@ -23,3 +23,32 @@ def wait_until(pred: Callable[[], Any], timeout_s: float, what: str | None = Non
                 raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}")
             return v
         time.sleep(period_s)
+
+
+def processes_mentioning(text: str) -> list[int]:
+    """PIDs (not ours) whose command line mentions ``text``, e.g. a run folder that every
+    child of a ``tandem run`` names: a test's check that nothing outlived it."""
+    import os
+    import pathlib
+
+    found = []
+    for d in pathlib.Path("/proc").iterdir():
+        if not d.name.isdigit() or int(d.name) == os.getpid():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if text in cmd:
+            found.append(int(d.name))
+    return found
+
+
+def tandem(*args: str, **kw):
+    """``python -m gcs.cli ARGS`` as a subprocess in its own session (process group), so
+    a test's :func:`reaper` can kill it and all its children also when the test fails."""
+    import subprocess
+    import sys
+
+    return subprocess.Popen([sys.executable, "-m", "gcs.cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, start_new_session=True, **kw)

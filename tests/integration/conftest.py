@@ -335,3 +335,17 @@ def mav_client():
     finally:
         for c in clients:
             c.close()
+
+
+@pytest.fixture
+def reaper():
+    """Register a ``tandem`` subprocess; its whole process group is killed at the end if
+    it is still running (also when the test failed)."""
+    import signal as _signal
+
+    procs = []
+    yield procs.append
+    for p in procs:
+        if p.poll() is None:
+            os.killpg(p.pid, _signal.SIGKILL)
+            p.wait()

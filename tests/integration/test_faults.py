@@ -11,37 +11,17 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import signal
 import subprocess
 import sys
 import time
 
 import pytest
+from helpers import tandem
 
 pytestmark = [pytest.mark.integration, pytest.mark.faults, pytest.mark.timeout(240)]
 
 RUN_TIMEOUT_S = 150
-
-
-def tandem(*args: str) -> subprocess.Popen:
-    return subprocess.Popen(
-        [sys.executable, "-m", "gcs.cli", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,  # its own group: killed as a whole if the test fails
-    )
-
-
-@pytest.fixture
-def reaper():
-    procs: list[subprocess.Popen] = []
-    yield procs.append
-    for p in procs:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait()
 
 
 def run_fault(tmp_path, reaper, fault: str) -> tuple[dict, int, str]:

@@ -4,53 +4,16 @@ import json
 import os
 import pathlib
 import signal
-import subprocess
-import sys
 import time
 
 import pytest
+from helpers import processes_mentioning, tandem
 
 from gcs.config import load_config
 from gcs.core.metrics import PAPER_BOUNDS
 from vehicles_sim.inprocess import simulate
 
 pytestmark = pytest.mark.timeout(300)
-
-
-def processes_mentioning(text: str) -> list[int]:
-    """PIDs whose command line mentions ``text`` (the run folder: every child has it)."""
-    found = []
-    for d in pathlib.Path("/proc").iterdir():
-        if not d.name.isdigit() or int(d.name) == os.getpid():
-            continue
-        try:
-            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-        except OSError:
-            continue
-        if text in cmd:
-            found.append(int(d.name))
-    return found
-
-
-def tandem(*args, **kw):
-    return subprocess.Popen(
-        [sys.executable, "-m", "gcs.cli", *args],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        start_new_session=True,
-        **kw,
-    )
-
-
-@pytest.fixture
-def reaper():
-    procs = []
-    yield procs.append
-    for p in procs:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait()
 
 
 def test_run_completes_within_bounds_and_near_simulate(tmp_path, reaper):

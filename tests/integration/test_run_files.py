@@ -6,14 +6,13 @@ import json
 import os
 import pathlib
 import signal
-import subprocess
-import sys
 import time
 from collections import Counter
 
 os.environ["MAVLINK20"] = "1"  # before pymavlink.mavutil
 
 import pytest  # noqa: E402
+from helpers import processes_mentioning, tandem  # noqa: E402
 from mcap.reader import make_reader  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
@@ -22,36 +21,6 @@ from gcs.config import load_config  # noqa: E402
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(300)]
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
-
-
-def processes_mentioning(text: str) -> list[int]:
-    found = []
-    for d in pathlib.Path("/proc").iterdir():
-        if not d.name.isdigit() or int(d.name) == os.getpid():
-            continue
-        try:
-            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-        except OSError:
-            continue
-        if text in cmd:
-            found.append(int(d.name))
-    return found
-
-
-def tandem(*args):
-    # Its own session, so the fixture can kill the whole group also when a test fails.
-    return subprocess.Popen([sys.executable, "-m", "gcs.cli", *args], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
-
-
-@pytest.fixture
-def reaper():
-    procs = []
-    yield procs.append
-    for p in procs:
-        if p.poll() is None:
-            os.killpg(p.pid, signal.SIGKILL)
-            p.wait()
 
 
 def read_mcap(path: pathlib.Path):
