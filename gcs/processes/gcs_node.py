@@ -148,7 +148,6 @@ class Gcs:
         self._stats_t = -math.inf
         self._loop_stats: dict = {"cycle_us": {"p99": 0.0}, "jitter_us": {"p99": 0.0}}
         self._summary_t = -math.inf
-        self.stop_reason: str | None = None
         self._subs: dict = {}
 
     @property
@@ -246,15 +245,16 @@ class Gcs:
                     now_ns = time.monotonic_ns()
                     t = now_ns / 1e9
                     # --- stop requests: each one a safe shutdown, never an exit in the air
-                    if self.stop_reason is None:
+                    if t_shutdown is None:
+                        reason = None
                         if stop.is_set():
-                            self.stop_reason = "stop signal"
+                            reason = "stop signal"
                         elif duration_s is not None and time.monotonic() - wall0 >= duration_s:
-                            self.stop_reason = f"--duration {duration_s:g} s reached"
-                        if self.stop_reason is not None:
+                            reason = f"--duration {duration_s:g} s reached"
+                        if reason is not None:
                             t_shutdown = t
-                            mission.request_shutdown(t, self.stop_reason)
-                            print(f"gcs: {self.stop_reason}: landing, then exiting (again to force)", flush=True)
+                            mission.request_shutdown(t, reason)
+                            print(f"gcs: {reason}: landing, then exiting (again to force)", flush=True)
                     # --- the cycle
                     pose_samples = []
                     for p in samples:
@@ -328,8 +328,8 @@ class Gcs:
                         h.wait(max(0.0, deadline - time.monotonic()))
                 # Leave the UGV braking, not coasting on its last command.
                 driver.halt_ugv(time.monotonic_ns())
-                if self.stop_reason is not None:
-                    rec.event(t, "stopped", {"reason": self.stop_reason})
+                if mission.shutdown_reason is not None:
+                    rec.event(t, "stopped", {"reason": mission.shutdown_reason})
                 time.sleep(0.05)  # let the last commands leave before the sockets close
         finally:
             trace.close()
@@ -359,8 +359,8 @@ class Gcs:
         m = self.station.mission
         if m.completed:
             return "completed"
-        if self.stop_reason is not None:
-            return self.stop_reason
+        if m.shutdown_reason is not None:
+            return m.shutdown_reason
         if m.failsafes:
             f = m.failsafes[0]
             return f"failsafe {f['kind']}: {f['detail']}"
