@@ -31,10 +31,14 @@ def test_run_completes_within_bounds_and_near_simulate(tmp_path, reaper):
     sim = simulate(load_config()).metrics
     # Within 2x of the in-process simulation; errors that small are near the noise
     # floor of one real-time run (scheduling on a shared 2-core machine), so an
-    # absolute allowance of 5 mm / 0.5 deg stands beside the factor.
-    for group, key, floor in (("ugv", "lateral_max_m", 0.005), ("ugv", "longitudinal_max_m", 0.005),
-                              ("uav", "x_max_m", 0.005), ("uav", "y_max_m", 0.005), ("uav", "z_max_m", 0.005),
-                              ("uav", "yaw_max_deg", 0.5)):
+    # absolute allowance stands beside the factor. A maximum is one sample: with the
+    # suite on two workers a vehicle process starved for a moment by its neighbour
+    # (the UAV's 0.25 s lag reset) gave y 23 mm once against 7 mm usually, so the
+    # maxima get 20 mm and the RMS errors, which one moment does not move, keep 5 mm.
+    for group, key, floor in (("ugv", "lateral_max_m", 0.005), ("ugv", "longitudinal_max_m", 0.01),
+                              ("ugv", "lateral_rms_m", 0.005), ("ugv", "longitudinal_rms_m", 0.005),
+                              ("uav", "x_max_m", 0.02), ("uav", "y_max_m", 0.02), ("uav", "z_max_m", 0.01),
+                              ("uav", "xy_rms_m", 0.005), ("uav", "yaw_max_deg", 0.5)):
         allowed = max(2.0 * sim[group][key], sim[group][key] + floor)
         assert m[group][key] <= allowed, f"{group}.{key}: run {m[group][key]:.4f} vs simulate {sim[group][key]:.4f}"
     assert "ugv.lateral_max_m" in stdout  # the table was printed
