@@ -93,6 +93,16 @@ from vehicles_sim.autopilot.types import (  # the vocabulary; re-exported for th
 from vehicles_sim.models.quadrotor import QuadrotorParams, mix
 
 
+# COM_OBL_RC_ACT -> the navigation state the offboard-loss failsafe takes, and its words.
+_OBL_ACTIONS: dict[int, tuple[Nav, str]] = {
+    px4_params.OBL_LAND: (Nav.AUTO_LAND, "landing"),
+    px4_params.OBL_RETURN: (Nav.AUTO_RTL, "returning"),
+    px4_params.OBL_TERMINATE: (Nav.TERMINATION, "terminating"),
+    px4_params.OBL_DISARM: (Nav.TERMINATION, "disarming"),
+    px4_params.OBL_HOLD: (Nav.AUTO_LOITER, "holding"),
+}
+
+
 class Autopilot(FlightControl):
     """Step signature: ``update(t_s, *, rpy_rad, rates_radps, baro_alt_m, ground_contact)
     -> motor speed commands (rad/s, motors 1-4)`` at the attitude rate."""
@@ -572,25 +582,7 @@ class Autopilot(FlightControl):
             self.disarm(t_s, force=True, reason="flight termination")
 
     def _offboard_loss_action(self, fs: _Failsafe) -> None:
-        act = int(self.params["COM_OBL_RC_ACT"])
         fs.acting = True
-        if act == px4_params.OBL_LAND:
-            fs.nav = Nav.AUTO_LAND
-            text = "landing"
-        elif act == px4_params.OBL_RETURN:
-            fs.nav = Nav.AUTO_RTL
-            text = "returning"
-        elif act == px4_params.OBL_TERMINATE:
-            fs.nav = Nav.TERMINATION
-            text = "terminating"
-        elif act == px4_params.OBL_DISARM:
-            fs.nav = Nav.TERMINATION
-            text = "disarming"
-        elif act == px4_params.OBL_HOLD:
-            fs.nav = Nav.AUTO_LOITER
-            text = "holding"
-        else:
-            # Position / Altitude / Manual need RC sticks: without RC they hold (centred sticks).
-            fs.nav = Nav.POSCTL
-            text = "position mode"
+        # Position / Altitude / Manual need RC sticks: without RC they hold (centred sticks).
+        fs.nav, text = _OBL_ACTIONS.get(int(self.params["COM_OBL_RC_ACT"]), (Nav.POSCTL, "position mode"))
         self._event(Severity.CRITICAL, f"Failsafe action: {text}")
