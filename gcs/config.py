@@ -165,6 +165,9 @@ class Airframe(_S):
 class AttitudeDesign(_S):
     """T-S fuzzy PDC design (eq. 6-20)."""
 
+    design: Literal["fuzzy", "single"]
+    """fuzzy: one gain per rule, blended by the memberships (eq. 13); single: the baseline,
+    one gain from the same LMIs at the premise box's centre only."""
     theorem: Literal[2, 3, 4]
     rate_bounds_radps: PosVec3
     disk_q: Pos
@@ -389,15 +392,27 @@ class Zenoh(_S):
     hub, so all traffic crosses the hub's authentication and access control."""
 
     mode: Literal["peer", "client", "router"]
-    hub: Literal["gcs", "supervisor"]
+    hub: Literal["gcs", "supervisor", "router"]
     """The process that listens on ``gcs_listen`` (and, with security, holds the
     dictionary and the rules): the GCS, or ``tandem run``'s own watcher, which outlives
-    the GCS so the vehicles stay connected while they settle after it has gone."""
+    the GCS so the vehicles stay connected while they settle after it has gone; or
+    "router": an outside router (``tandem router``, a lab's zenohd) at ``connect``,
+    every tandem process its node."""
     gcs_listen: list[str]
     node_listen: list[str]
     connect: list[str]
     multicast_scouting: bool
     security: ZenohSecurity
+
+    def __post_init__(self) -> None:
+        if self.hub == "router":
+            if not self.connect:
+                raise ValueError("`connect`: hub = \"router\" needs the router's endpoint")
+            if self.security.mode == "per_run":
+                # The router checks credentials it was started with; a run's fresh ones
+                # would be refused. tandem router writes both (docs/security.md).
+                raise ValueError("`hub`: \"router\" with security per_run: start `tandem router --config F`, "
+                                 "which writes the credentials and the config its clients use")
 
 
 class Mavlink(_S):

@@ -18,7 +18,9 @@ from gcs.core.control.fuzzy import (
     InfeasibleDesign,
     TSFuzzyModel,
     gains_document,
+    design_for,
     synthesize,
+    synthesize_single,
     verify_design,
 )
 
@@ -374,3 +376,58 @@ def test_step_settles_with_lag_and_inertia_mismatch(
     assert (outside[-1] + 1) * dt_s < 1.0  # within 5 % for good before 1 s
     others = np.delete(angles, axis, axis=1)
     assert np.abs(others).max() < 0.05 * step_rad
+
+
+# --- the single-gain baseline -----------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def single(model: TSFuzzyModel) -> FuzzyDesign:
+    return synthesize_single(model, theorem=4, disk_q=DISK_Q, disk_r=DISK_R, gain_bound=GAIN_BOUND)
+
+
+def test_single_design_is_one_gain_verified_at_the_centre(model: TSFuzzyModel, single: FuzzyDesign) -> None:
+    assert single.design == "single" and single.status == "optimal"
+    assert all(np.array_equal(single.gains[i], single.gains[0]) for i in range(8))
+    # The centre system (no rate coupling) closed with K: poles inside the disk, by the LMI.
+    a0, b0 = model.system_at(0.0, 0.0, 0.0)
+    assert np.all(a0[3:6, 3:6] == 0.0)
+    centre_poles = np.linalg.eigvals(a0 + b0 @ single.gains[0])
+    assert np.max(np.abs(centre_poles + DISK_Q)) < DISK_R
+    # The reported vertex poles are the true corners' (A_i + B K), which the centre-only
+    # design does not certify: they differ from the centre's where the coupling enters.
+    a_all, b_all = model.vertices()
+    for i in range(8):
+        expect = np.sort_complex(np.linalg.eigvals(a_all[i] + b_all[i] @ single.gains[0]))
+        assert np.allclose(np.sort_complex(single.vertex_poles[i]), expect)
+    assert single.max_pole_distance > np.max(np.abs(centre_poles + DISK_Q))
+
+
+def test_single_controller_ignores_the_rates(single: FuzzyDesign, controller: FuzzyAttitudeController) -> None:
+    """u = K x whatever the premises; the fuzzy law's gain does change with them (eq. 13)."""
+    flat = FuzzyAttitudeController(single)
+    err, ref = (0.1, -0.05, 0.2), (0.0, 0.0, 0.0)
+    k = single.gains[0]
+    for rates in [(0.0, 0.0, 0.0), (2.9, -2.9, 1.9), (-3.0, 3.0, -2.0)]:
+        x = np.array([*err, *rates])
+        assert flat.update(err, rates, ref) == pytest.approx(tuple(k @ x), abs=1e-12)
+    # The fuzzy law at two rate corners is two different gains on the same error.
+    a = np.array(controller.update(err, (0.0, 0.0, 0.0), ref))
+    b = np.array(controller.update(err, (2.9, -2.9, 0.0), ref)) - np.array(
+        controller.update((0.0, 0.0, 0.0), (2.9, -2.9, 0.0), ref))
+    assert np.max(np.abs(a - b)) > 1e-3
+
+
+def test_design_for_follows_the_config() -> None:
+    from gcs.config import load_config
+
+    cfg = load_config()
+    assert cfg.uav.attitude.design == "fuzzy" and design_for(cfg).design == "fuzzy"
+    import msgspec
+
+    single_cfg = msgspec.structs.replace(
+        cfg, uav=msgspec.structs.replace(cfg.uav, attitude=msgspec.structs.replace(cfg.uav.attitude, design="single"))
+    )
+    d = design_for(single_cfg)
+    assert d.design == "single" and np.array_equal(d.gains[0], d.gains[7])
+    assert not np.array_equal(design_for(cfg).gains[0], design_for(cfg).gains[7])

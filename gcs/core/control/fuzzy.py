@@ -35,6 +35,7 @@ __all__ = [
     "Verification",
     "gains_document",
     "synthesize",
+    "synthesize_single",
     "verify_design",
 ]
 
@@ -133,6 +134,20 @@ class TSFuzzyModel:
             b if (rule >> k) & 1 else -b for k, b in enumerate(self.rate_bounds_radps)
         )
 
+    def system_at(self, p: float, q: float, r: float) -> tuple[np.ndarray, np.ndarray]:
+        """The linear system (A: (6, 6), B: (6, 3)) of eq. 6 frozen at body rates (p, q, r)
+        rad/s, factored as the vertices are; (0, 0, 0) is the centre of the premise box,
+        where the rate couplings vanish (the single-gain baseline's design point)."""
+        jx, jy, jz = self.inertia_kgm2
+        a_mat = np.zeros((N_STATES, N_STATES))
+        a_mat[0:3, 3:6] = np.eye(3)
+        a_mat[3, 5] = (jy - jz) / jx * q
+        a_mat[4, 5] = (jz - jx) / jy * p
+        a_mat[5, 4] = (jx - jy) / jz * p
+        b_mat = np.zeros((N_STATES, N_INPUTS))
+        b_mat[3:6, :] = np.diag([1.0 / jx, 1.0 / jy, 1.0 / jz])
+        return a_mat, b_mat
+
     def vertices(self) -> tuple[np.ndarray, np.ndarray]:
         """Vertex systems (A: (8, 6, 6), B: (8, 6, 3)) of eq. 11-12."""
         jx, jy, jz = self.inertia_kgm2
@@ -215,6 +230,9 @@ class FuzzyDesign:
     """(8, 6) complex closed-loop poles of A_i + B_i K_i."""
     max_pole_distance: float
     """max over vertices and poles of |s + disk_q|; < disk_r for Theorems 3 and 4."""
+    design: str = "fuzzy"
+    """``"fuzzy"``: one K_i per rule (eq. 13-20); ``"single"``: the baseline, one gain from
+    the centre vertex alone (:func:`synthesize_single`), the same K at every rule."""
 
 
 def _lmi_blocks(
@@ -250,6 +268,7 @@ def verify_design(
     disk_r: float,
     gain_bound: float,
     margin: float,
+    vertices: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Verification:
     """Check a candidate (Q, K_i) against the theorem with numpy alone; raise if it fails.
 
@@ -263,6 +282,8 @@ def verify_design(
     With one B for all rules (as in this model) each eq. 17 pair LMI is the sum of two
     vertex LMIs, so it cannot fail alone; it is checked all the same, as the theorem
     states it. Raises :class:`InfeasibleDesign` naming the first condition that fails.
+    ``vertices`` (A: (8, 6, 6), B: (8, 6, 3)) replaces the model's vertex systems (the
+    single-gain baseline checks its centre system in every slot).
     """
     q_mat = 0.5 * (np.asarray(Q, dtype=float) + np.asarray(Q, dtype=float).T)
     k_mat = np.asarray(gains, dtype=float)
@@ -281,7 +302,7 @@ def verify_design(
     if not lambda_min_q >= 1.0 - _Q_TOL:
         raise fail("lambda_min(Q)", f"{lambda_min_q:+.6g} < 1 - {_Q_TOL:g}")
 
-    a_mat, b_mat = model.vertices()
+    a_mat, b_mat = model.vertices() if vertices is None else vertices
     # Poles before LMIs: a passing eq. 19 LMI implies them, so checked after it they could
     # never fail; checked first they give the plainer message for a wrong gain set.
     poles = np.empty((N_RULES, N_STATES), dtype=complex)
@@ -370,11 +391,35 @@ def synthesize(
     Any solver status other than "optimal" (including "optimal_inaccurate") and any
     failed verification raises :class:`InfeasibleDesign`; bad arguments raise ValueError.
     """
+    t_start = _start_clock()
+    disk_q, disk_r, gain_bound, margin = _checked_design_args(theorem, disk_q, disk_r, gain_bound, margin)
+    a_all, b_all = model.vertices()
+    rep = _rule_classes(a_all, b_all)
+    classes = sorted(set(rep))
+    q_val, k_class, status = _solve_lmis(
+        a_all[classes], b_all[classes], theorem=theorem, disk_q=disk_q, disk_r=disk_r,
+        gain_bound=gain_bound, margin=margin, solver=solver,
+    )
+    gains = np.stack([k_class[classes.index(rep[i])] for i in range(N_RULES)])
+    check = verify_design(
+        model, theorem=theorem, Q=q_val, gains=gains, disk_q=disk_q, disk_r=disk_r,
+        gain_bound=gain_bound, margin=margin,
+    )
+    return _design(model, theorem, gains, q_val, solver, status, t_start, check,
+                   disk_q=disk_q, disk_r=disk_r, gain_bound=gain_bound)
+
+
+def _start_clock() -> float:
     # Deferred so that importing the controller (e.g. in the simulated autopilot) does not
     # pay for cvxpy; the clock starts after it, as importing a library is not a solve.
-    import cvxpy as cp
+    import cvxpy  # noqa: F401
 
-    t_start = time.perf_counter()
+    return time.perf_counter()
+
+
+def _checked_design_args(
+    theorem: int, disk_q: float, disk_r: float, gain_bound: float, margin: float
+) -> tuple[float, float, float, float]:
     if theorem not in _EQ_OF_THEOREM:
         raise ValueError(f"theorem must be 2, 3 or 4, got {theorem!r}")
     disk_q, disk_r, gain_bound, margin = (float(v) for v in (disk_q, disk_r, gain_bound, margin))
@@ -388,13 +433,18 @@ def synthesize(
         raise ValueError(f"gain_bound must be finite and > 0, got {gain_bound}")
     if not (math.isfinite(margin) and margin > 0.0):
         raise ValueError(f"margin must be finite and > 0, got {margin}")
+    return disk_q, disk_r, gain_bound, margin
 
-    a_all, b_all = model.vertices()
-    rep = _rule_classes(a_all, b_all)
-    classes = sorted(set(rep))
-    a_c, b_c = a_all[classes], b_all[classes]
-    n = len(classes)
 
+def _solve_lmis(
+    a_c: np.ndarray, b_c: np.ndarray, *, theorem: int, disk_q: float, disk_r: float, gain_bound: float,
+    margin: float, solver: str,
+) -> tuple[np.ndarray, list[np.ndarray], str]:
+    """(Q, [K_c], status) of the theorem's LMIs over the vertex systems ``a_c, b_c`` (one Y
+    per vertex), kappa minimised; raises :class:`InfeasibleDesign` (see :func:`synthesize`)."""
+    import cvxpy as cp
+
+    n = a_c.shape[0]
     q_var = cp.Variable((N_STATES, N_STATES), symmetric=True)
     y_var = [cp.Variable((N_INPUTS, N_STATES)) for _ in range(n)]
     kappa = cp.Variable()
@@ -459,11 +509,14 @@ def synthesize(
         )
     q_val = 0.5 * (q_var.value + q_var.value.T)
     k_class = [np.linalg.solve(q_val, y.value.T).T for y in y_var]  # Y Q^-1, Q symmetric
-    gains = np.stack([k_class[classes.index(rep[i])] for i in range(N_RULES)])
-    check = verify_design(
-        model, theorem=theorem, Q=q_val, gains=gains, disk_q=disk_q, disk_r=disk_r,
-        gain_bound=gain_bound, margin=margin,
-    )
+    return q_val, k_class, status
+
+
+def _design(
+    model: TSFuzzyModel, theorem: int, gains: np.ndarray, q_val: np.ndarray, solver: str, status: str,
+    t_start: float, check: Verification, *, disk_q: float, disk_r: float, gain_bound: float,
+    design: str = "fuzzy",
+) -> FuzzyDesign:
     for arr in (gains, q_val, check.vertex_poles):
         arr.setflags(write=False)
     return FuzzyDesign(
@@ -481,7 +534,50 @@ def synthesize(
         gain_bound=gain_bound,
         vertex_poles=check.vertex_poles,
         max_pole_distance=check.max_pole_distance,
+        design=design,
     )
+
+
+def synthesize_single(
+    model: TSFuzzyModel,
+    *,
+    theorem: int = 4,
+    disk_q: float,
+    disk_r: float,
+    gain_bound: float,
+    margin: float = 1e-3,
+    solver: str = "CLARABEL",
+) -> FuzzyDesign:
+    """The single-gain baseline: one K from the same LMIs (eq. 17/19/20) posed at the
+    centre of the premise box only (p = q = r = 0, where eq. 6's rate couplings vanish),
+    used at every rule, so the PDC law (eq. 13) collapses to u = K x whatever the rates.
+
+    The LMIs, the gain bound and the pole disk are verified at the centre vertex, which is
+    all this design claims; ``vertex_poles`` / ``max_pole_distance`` are the closed loops
+    ``A_i + B_i K`` at the 8 true corners, which nothing guarantees (the fuzzy design's
+    reason to exist): ``max_pole_distance`` may exceed ``disk_r``.
+    """
+    t_start = _start_clock()
+    disk_q, disk_r, gain_bound, margin = _checked_design_args(theorem, disk_q, disk_r, gain_bound, margin)
+    a0, b0 = model.system_at(0.0, 0.0, 0.0)
+    q_val, (k0,), status = _solve_lmis(
+        a0[None], b0[None], theorem=theorem, disk_q=disk_q, disk_r=disk_r, gain_bound=gain_bound,
+        margin=margin, solver=solver,
+    )
+    gains = np.broadcast_to(k0, (N_RULES, N_INPUTS, N_STATES)).copy()
+    # The centre system at every rule: verify_design's 8-vertex check is the centre's LMIs.
+    check = verify_design(
+        model, theorem=theorem, Q=q_val, gains=gains, disk_q=disk_q, disk_r=disk_r,
+        gain_bound=gain_bound, margin=margin, vertices=(np.stack([a0] * N_RULES), np.stack([b0] * N_RULES)),
+    )
+    a_all, b_all = model.vertices()
+    poles = np.empty((N_RULES, N_STATES), dtype=complex)
+    for i in range(N_RULES):
+        eig = np.linalg.eigvals(a_all[i] + b_all[i] @ k0)
+        poles[i] = eig[np.lexsort((eig.imag, eig.real))]
+    check = dataclasses.replace(check, vertex_poles=poles, max_pole_distance=float(np.max(np.abs(poles + disk_q))))
+    return _design(model, theorem, gains, q_val, solver, status, t_start, check,
+                   disk_q=disk_q, disk_r=disk_r, gain_bound=gain_bound, design="single")
 
 
 def gains_document(design: FuzzyDesign) -> dict:
@@ -590,9 +686,10 @@ class FuzzyAttitudeController:
 
 @functools.lru_cache(maxsize=8)
 def attitude_design(inertia_kgm2: tuple[float, float, float], att) -> FuzzyDesign:
-    """The LMI design for an airframe (cached: the same inputs give the same gains)."""
+    """The LMI design for an airframe (cached: the same inputs give the same gains):
+    ``att.design`` "fuzzy" is :func:`synthesize`, "single" the baseline :func:`synthesize_single`."""
     model = TSFuzzyModel.from_inertia(inertia_kgm2=inertia_kgm2, rate_bounds_radps=att.rate_bounds_radps)
-    return synthesize(
+    return (synthesize_single if att.design == "single" else synthesize)(
         model,
         theorem=att.theorem,
         disk_q=att.disk_q,
