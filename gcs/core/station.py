@@ -102,6 +102,7 @@ class Station:
             speed_max_mps=tr.speed_max_mps,
             accel_max_mps2=tr.accel_max_mps2,
             lateral_accel_max_mps2=tr.lateral_accel_max_mps2,
+            smooth_stop=True,  # no deceleration step for the followers to feel
         )
         u = cfg.ugv
         self.ugv_name = u.name

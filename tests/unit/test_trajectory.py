@@ -232,3 +232,32 @@ def test_profile_rejects_bad_limits() -> None:
         SpeedProfile.plan(path, speed_max_mps=1.0, accel_max_mps2=0.0, lateral_accel_max_mps2=1.0)
     with pytest.raises(ValueError, match="speed_max_mps"):
         SpeedProfile.plan(path, speed_max_mps=float("nan"), accel_max_mps2=1.0, lateral_accel_max_mps2=1.0)
+
+
+def test_smooth_stop_has_no_deceleration_step() -> None:
+    """The station's final stop (smooth_stop): the deceleration grows from zero and
+    returns to zero at rest, peaking at accel_max, where the trapezoid steps to it."""
+    straight = Path.from_waypoints([(0.0, 0.0), (5.0, 0.0)])
+    lim = {"speed_max_mps": 0.3, "accel_max_mps2": 0.25, "lateral_accel_max_mps2": 1.0}
+    hard = SpeedProfile.plan(straight, **lim)
+    soft = SpeedProfile.plan(straight, **lim, smooth_stop=True)
+    a_hard, a_soft = hard.accel_segments_mps2, soft.accel_segments_mps2
+    # Braking starts at full deceleration in the trapezoid, from ~0 in the smooth stop.
+    assert a_hard[np.argmax(a_hard < -1e-9)] == pytest.approx(-0.25)
+    brake = a_soft[np.argmax(a_soft < -1e-9):]
+    assert brake[0] > -0.01
+    # ... and changes by little from one 1 cm knot segment to the next (the last one
+    # into rest keeps the discretisation's -0.15 m/s^2: v ~ d^(2/3) near the end).
+    assert np.max(np.abs(np.diff(brake[:-1]))) < 0.1 * 0.25
+    assert np.min(a_soft) >= -0.25 * (1 + 1e-9) and np.min(a_soft) < -0.24
+    assert np.max(a_soft) <= 0.25 * (1 + 1e-9)  # the start is unchanged
+    assert soft.speed_knots_mps[-1] == 0.0 and soft.reference_at(soft.duration_s).s_m == pytest.approx(5.0)
+    # Raised cosine from 0.3 m/s: T = pi v0 / (2 a) = 1.885 s over v0 T / 2 = 0.283 m,
+    # against 1.2 s over 0.18 m: the stop takes T - 1.2 - (0.283 - 0.18) / 0.3 longer,
+    # less the cosine's slow tail (v ~ d^(2/3)) in the last 1 cm knot segment, which is
+    # flown at constant deceleration (0.37 s instead of 0.52 s).
+    t_stop = math.pi * 0.3 / (2 * 0.25)
+    extra = t_stop - 1.2 - (0.3 * t_stop / 2 - 0.18) / 0.3
+    assert extra - 0.2 < soft.duration_s - hard.duration_s < extra
+    # The beginning is the same trapezoid.
+    assert soft.reference_at(2.0).s_m == pytest.approx(hard.reference_at(2.0).s_m, abs=1e-12)

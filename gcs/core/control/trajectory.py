@@ -490,6 +490,31 @@ class Path:
         return i, float(t[i])
 
 
+def _smooth_stop_cap(remaining_m: np.ndarray, v0_mps: float, accel_max_mps2: float) -> np.ndarray:
+    """Speed cap of a raised-cosine stop from ``v0_mps``, by the distance still to go.
+
+    v(t) = v0 (1 + cos(pi t / T)) / 2 over the stop time T = pi v0 / (2 a_max): the
+    deceleration v0 pi / (2 T) sin(pi t / T) peaks at exactly ``accel_max_mps2`` and is
+    zero at both ends (jerk bounded by a_max pi / T). With phi = pi (1 - t / T), the
+    distance to go is d = c (phi - sin phi) with c = v0^2 / (4 a_max), and
+    v = v0 (1 - cos phi) / 2; phi(d) is found by bisection (monotone). Beyond the stop
+    distance c pi the cap is v0. Its deceleration never exceeds a_max, so the
+    backward acceleration pass leaves it as it is.
+    """
+    d = np.asarray(remaining_m, dtype=float)
+    c = v0_mps * v0_mps / (4.0 * accel_max_mps2)
+    target = np.clip(d / c, 0.0, math.pi)
+    lo = np.zeros_like(target)
+    hi = np.full_like(target, math.pi)
+    for _ in range(60):  # 2^-60 of pi: exact to the last bit that matters
+        mid = 0.5 * (lo + hi)
+        below = mid - np.sin(mid) < target
+        lo = np.where(below, mid, lo)
+        hi = np.where(below, hi, mid)
+    phi = 0.5 * (lo + hi)
+    return np.where(d >= c * math.pi, v0_mps, 0.5 * v0_mps * (1.0 - np.cos(phi)))
+
+
 @dataclass(frozen=True, eq=False)
 class SpeedProfile:
     """Time-parameterised reference along a :class:`Path`, from rest to rest.
@@ -547,8 +572,16 @@ class SpeedProfile:
         accel_max_mps2: float,
         lateral_accel_max_mps2: float,
         dt_s: float = 0.01,
+        smooth_stop: bool = False,
     ) -> SpeedProfile:
-        """Plan the fastest rest-to-rest profile within the three limits."""
+        """Plan the fastest rest-to-rest profile within the three limits.
+
+        ``smooth_stop``: the final stop follows a raised-cosine speed from
+        ``speed_max_mps`` (:func:`_smooth_stop_cap`) instead of braking at a constant
+        ``accel_max_mps2``: the deceleration rises from zero and falls back to zero at
+        rest, so it has no step at the onset of braking. That step is what a follower
+        flying the leader's acceleration as feed-forward felt as a pitch jolt (2.5-2.6
+        deg in ``tandem run``, against 1.5 deg for the deceleration itself)."""
         for name, value in (
             ("speed_max_mps", speed_max_mps),
             ("accel_max_mps2", accel_max_mps2),
@@ -565,6 +598,8 @@ class SpeedProfile:
         with np.errstate(divide="ignore"):
             v_curve = np.sqrt(lateral_accel_max_mps2 / kappa)
         v = np.minimum(speed_max_mps, v_curve)
+        if smooth_stop:
+            v = np.minimum(v, _smooth_stop_cap(s[-1] - s, speed_max_mps, accel_max_mps2))
         ds = np.diff(s)
         two_a_ds = 2.0 * accel_max_mps2 * ds
         # Plain loops: each pass is a sequential recurrence over a few hundred knots.
