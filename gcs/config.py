@@ -120,6 +120,52 @@ class SpeedControl(_S):
     along_track_max_mps: NonNeg
 
 
+# A ROS 2 topic name as rmw_zenoh maps it into a key expression: absolute, tokens of
+# letters, digits and underscores, no empty token (design.ros2.org topic_and_service_names).
+_ROS_TOPIC = r"^(/[A-Za-z_][A-Za-z0-9_]*)+$"
+# A Zenoh endpoint, e.g. tcp/127.0.0.1:7447 (protocol/address).
+_ZENOH_ENDPOINT = r"^[a-z]+/[^/\s]+$"
+
+
+class UgvRos2(_S):
+    """``[ugv] link = "ros2"``: the car is a ROS 2 robot on rmw_zenoh (docs/ugv_links.md)."""
+
+    router: Annotated[str, msgspec.Meta(pattern=_ZENOH_ENDPOINT)]
+    """The car's Zenoh router (rmw_zenohd), e.g. ``tcp/192.168.1.20:7447``: the GCS
+    connects there; the simulated car listens there."""
+    domain_id: Annotated[int, msgspec.Meta(ge=0, le=232)]
+    """ROS_DOMAIN_ID (the first chunk of every key expression)."""
+    topic: Annotated[str, msgspec.Meta(pattern=_ROS_TOPIC)]
+    """Where the drive commands go, a fully qualified name (``/cmd_vel``)."""
+    msg: Literal["twist", "ackermann"]
+    """twist: geometry_msgs/msg/Twist (linear.x = speed, angular.z = speed tan(steer) /
+    wheelbase); ackermann: ackermann_msgs/msg/AckermannDriveStamped (speed, steering_angle)."""
+    odom_topic: Annotated[str, msgspec.Meta(pattern=r"^$|" + _ROS_TOPIC)]
+    """nav_msgs/msg/Odometry of the car's own speed (``/odom``); empty: none, and the car
+    counts alive while its node's subscription to ``topic`` is in the ROS graph."""
+    odom_timeout_s: Pos
+    """Odometry older than this (on the GCS's clock) is not used and, with odom_topic,
+    the car counts lost."""
+    node_name: Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z_][A-Za-z0-9_]{0,63}$")]
+    """The GCS's ROS 2 node name in the graph (``ros2 node list``)."""
+
+
+class UgvMavlink(_S):
+    """``[ugv] link = "mavlink"``: a MAVLink ground vehicle (ArduPilot Rover in GUIDED,
+    PX4 rover in OFFBOARD), signed with ``[mavlink]``'s key."""
+
+    url: Annotated[str, msgspec.Meta(pattern=r"^(udp|udpout|udpin|tcp|serial):.+$")]
+    """Where the GCS reaches the rover's autopilot (the grammar of team.followers[].mavlink)."""
+    sysid: Annotated[int, msgspec.Meta(ge=1, le=254)]
+    """The rover autopilot's MAVLink system id."""
+
+    def __post_init__(self) -> None:
+        try:
+            parse_mavlink_url(self.url)
+        except ValueError as exc:
+            raise ValueError(f"`url`: {exc}") from None
+
+
 class Ugv(_S):
     name: Name
     start_m: Vec2
@@ -134,8 +180,13 @@ class Ugv(_S):
     rolling_friction_mps2: NonNeg
     accel_max_mps2: Pos
     command_valid_for_ms: Annotated[int, msgspec.Meta(ge=20, le=5000)]
+    link: Literal["zenoh", "ros2", "mavlink"]
+    """How the GCS reaches the car: tandem's DriveCmd/UgvState over Zenoh, a ROS 2
+    robot over rmw_zenoh, or a MAVLink rover (docs/ugv_links.md)."""
     pursuit: Pursuit
     speed: SpeedControl
+    ros2: UgvRos2
+    mavlink: UgvMavlink
 
 
 class Airframe(_S):

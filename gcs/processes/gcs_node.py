@@ -35,7 +35,8 @@ from gcs.processes.runtime import (
     viewer_overrides,
 )
 from gcs.adapters.schemas import GcsStatus, MocapPose
-from gcs.adapters.zenoh_links import ZenohTruth, ZenohUgvLink
+from gcs.adapters.links.ugv import make_ugv_link
+from gcs.adapters.zenoh_links import ZenohTruth
 from gcs.processes.driver import PoseSample, StationDriver
 from gcs.core.station import Station, StationOutput
 from gcs.adapters.trace import Trace
@@ -184,7 +185,7 @@ class Gcs:
                     partial_wait_ns=_PARTIAL_FRAME_WAIT_NS,
                     watchdog_ns=int(1.5e9 / cfg.rates.gcs_hz),
                 )
-                ugv_link = ZenohUgvLink(bus, cfg)
+                ugv_link = make_ugv_link(cfg, bus, signing_key=key, out_dir=self.out_dir)
                 status_pub = bus.publisher(k.gcs_status(), GcsStatus)
                 for f in cfg.team.followers:
                     link = MavlinkLink(
