@@ -152,6 +152,18 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return run(args)
 
 
+def cmd_check(args: argparse.Namespace) -> int:
+    from gcs.processes.check import cmd_check as run
+
+    return run(args)
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    from gcs.processes.router import cmd_router as run
+
+    return run(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tandem", description="Ground station for cooperative UAV-UGV teams")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -198,6 +210,20 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config(p)
     p.add_argument("--out", type=pathlib.Path, default=None, help="folder for the vehicles' logs")
     p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("check", help="preflight: Zenoh, mocap bodies, each UAV's link and settings, the UGV; "
+                                     "exit 0 only when nothing would stop a run (never arms or moves anything)")
+    _add_config(p)
+    p.add_argument("--json", action="store_true", help="print the tandem.check.v1 object and nothing else")
+    p.set_defaults(func=cmd_check)
+
+    p = sub.add_parser("router", help="a Zenoh router (zenoh's own router mode) for labs without zenohd")
+    _add_config(p)
+    p.add_argument("--listen", default=None, metavar="ENDPOINT",
+                   help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (default: [zenoh] gcs_listen)")
+    p.add_argument("--out", type=pathlib.Path, default=None,
+                   help="folder for the clients' config.toml and credentials (default runs/router/<timestamp>)")
+    p.set_defaults(func=cmd_router)
     return parser
 
 

@@ -58,7 +58,9 @@ class ZenohSettings:
         conf = zenoh.Config()
         # insert_json5 takes JSON text, not Python values.
         conf.insert_json5("mode", json.dumps(self.mode))
-        conf.insert_json5("listen/endpoints", json.dumps(list(self.listen)))
+        # A client only connects (to its router); it has nothing to listen on.
+        listen = [] if self.mode == "client" else list(self.listen)
+        conf.insert_json5("listen/endpoints", json.dumps(listen))
         conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
         if self.mode == "router":
@@ -74,7 +76,7 @@ class ZenohSettings:
             return []
         sec = self.cfg.zenoh.security
         user = password = ""
-        if sec.mode == "usrpwd":
+        if sec.mode == "usrpwd" and self.role != zenoh_security.ROUTER:
             user = zenoh_security.username(self.role, self.name or node)
             # Each process reads only its own password file.
             password = zenoh_security.read_password(sec.credentials_dir, user)
@@ -273,7 +275,9 @@ class Bus:
 
 def zenoh_settings(cfg: Config, *, role: str, name: str | None = None) -> ZenohSettings:
     """Session settings of a process: the hub (``zenoh.hub``: ``gcs`` or ``supervisor``)
-    listens on ``gcs_listen`` where the others connect; any other role is a node.
+    listens on ``gcs_listen`` where the others connect; any other role is a node. With
+    ``hub = "router"`` the hub is an outside router (``tandem router``, a lab's zenohd)
+    and every tandem process is a node of it.
     ``role`` (gcs, ugv, mocap, uav, viewer, supervisor) also picks the process's Zenoh
     user under ``[zenoh.security]`` (a UAV's user is
     ``uav-<name>``, ``name`` defaulting to the Bus's node name); only the hub holds the
@@ -286,3 +290,13 @@ def zenoh_settings(cfg: Config, *, role: str, name: str | None = None) -> ZenohS
     if role == z.hub:
         return ZenohSettings(listen=tuple(z.gcs_listen), connect=(), **common)
     return ZenohSettings(listen=tuple(z.node_listen), connect=tuple(z.connect), **common)
+
+
+def router_settings(cfg: Config, *, listen: tuple[str, ...] | None = None) -> ZenohSettings:
+    """The session of ``tandem router``: zenoh's own router mode on ``listen`` (default
+    ``gcs_listen``), connecting nowhere, multicast scouting off. Under
+    ``[zenoh.security]`` it is the hub: it checks every client against the
+    ``dictionary_file`` and enforces the access rules, as the supervisor does in
+    ``tandem run`` (:mod:`gcs.adapters.zenoh_security`)."""
+    return ZenohSettings(mode="router", listen=tuple(listen or cfg.zenoh.gcs_listen), connect=(),
+                         multicast_scouting=False, cfg=cfg, role=zenoh_security.ROUTER)

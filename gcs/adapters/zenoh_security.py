@@ -20,7 +20,13 @@ other, and every peer would then need the whole dictionary to check the others.)
 the hub reads the dictionary; each process reads only its own ``<user>.password``.
 
 Users: ``gcs``, ``ugv``, ``mocap``, ``uav-<name>`` per follower; ``viewer`` and
-``supervisor`` may only read.
+``supervisor`` may only read (``tandem check`` reads as ``viewer``).
+
+With an outside router (``zenoh.hub = "router"``: ``tandem router``, or a lab's
+zenohd given the same dictionary and rules) the router is the hub and every tandem
+process is its client; the router has no user of its own, it only checks the others.
+Its credentials must exist before the run: ``tandem router`` writes them (per_run)
+or reads the lab's files (usrpwd).
 """
 
 from __future__ import annotations
@@ -34,6 +40,8 @@ from typing import Any
 from gcs.config import Config, config_from_dict, config_to_dict
 
 ROLES = ("gcs", "ugv", "mocap", "uav", "viewer", "supervisor")
+ROUTER = "router"
+"""The role of ``tandem router``'s session: always the hub of its network, never a user."""
 
 # Everything but data: subscriptions, queries, liveliness. Allowed for every known user
 # in both directions, on the deployment's keys only.
@@ -127,10 +135,10 @@ def security_options(cfg: Config, *, role: str, user: str, password: str) -> lis
     """zenoh config ``(key, JSON text)`` pairs for one process: its credentials, for the
     hub (``zenoh.hub``) also the dictionary and the rules, and TLS when enabled."""
     sec = cfg.zenoh.security
-    hub = role == cfg.zenoh.hub
+    hub = role in (cfg.zenoh.hub, ROUTER)
     out: list[tuple[str, str]] = []
-    if sec.mode != "none" and user:
-        usrpwd: dict[str, str] = {"user": user, "password": password}
+    if sec.mode != "none" and (user or role == ROUTER):
+        usrpwd: dict[str, str] = {"user": user, "password": password} if user else {}
         if hub and sec.dictionary_file:
             usrpwd["dictionary_file"] = str(pathlib.Path(sec.dictionary_file).resolve())
         out.append(("transport/auth/usrpwd", json.dumps(usrpwd)))
@@ -159,7 +167,8 @@ def provision_run_credentials(cfg: Config, out_dir: str | pathlib.Path, *, hub: 
     """With ``[zenoh.security] mode = "per_run"``: write fresh random credentials into
     ``out_dir/zenoh/`` (``dictionary.txt`` for the hub, one ``<user>.password`` per
     user; folder 0700, files 0600) and return the config that uses them (mode usrpwd,
-    the hub topology: every process a router, only ``hub`` listening). Any other mode:
+    the hub topology: every process a router, only ``hub`` listening; with ``hub =
+    "router"``, ``tandem router``'s: every process a client of it). Any other mode:
     ``cfg`` itself, unchanged (a lab's own files, or no security)."""
     if cfg.zenoh.security.mode != "per_run":
         return cfg
@@ -175,7 +184,9 @@ def provision_run_credentials(cfg: Config, out_dir: str | pathlib.Path, *, hub: 
     _write_secret(dictionary, "".join(lines))
     d = config_to_dict(cfg)
     z = d["zenoh"]
-    z["mode"] = "router"
+    # An outside router routes for its clients; a tandem hub needs every process to be
+    # a router so that their samples cross it (module docstring).
+    z["mode"] = "client" if hub == ROUTER else "router"
     z["hub"] = hub
     z["node_listen"] = []
     z["security"]["mode"] = "usrpwd"

@@ -58,10 +58,11 @@ def free_port(kind: str = "tcp") -> int:
 def resolve_ports(cfg: Config, *, keep_viewer_port: bool = False) -> Config:
     """The config with a free Zenoh hub port and a free MAVLink port per UAV."""
     d = config_to_dict(cfg)
-    hub = f"tcp/127.0.0.1:{free_port('tcp')}"
-    d["zenoh"]["gcs_listen"] = [hub]
-    d["zenoh"]["connect"] = [hub]
-    d["zenoh"]["node_listen"] = ["tcp/127.0.0.1:0"]
+    if cfg.zenoh.hub != "router":  # an outside router's endpoint is where it is
+        hub = f"tcp/127.0.0.1:{free_port('tcp')}"
+        d["zenoh"]["gcs_listen"] = [hub]
+        d["zenoh"]["connect"] = [hub]
+        d["zenoh"]["node_listen"] = ["tcp/127.0.0.1:0"]
     for f in d["team"]["followers"]:
         f["mavlink"] = f"udp:127.0.0.1:{free_port('udp')}"
     if not keep_viewer_port and d["viewer"]["host"] in ("127.0.0.1", "localhost", "::1") and d["viewer"]["port"] == 8080:

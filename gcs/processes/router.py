@@ -1,0 +1,91 @@
+"""``tandem router [--config F] [--listen ENDPOINT] [--out DIR]``: a Zenoh router for a
+lab without zenohd.
+
+It is zenoh's own router mode (``zenoh.open`` with ``mode = "router"``), not a relay of
+ours: the router routes between its clients. It listens on ``--listen`` (default: the
+config's ``gcs_listen``), connects nowhere, scouts nothing, and stays up until Ctrl-C or
+SIGTERM.
+
+It is the hub of its network (:mod:`gcs.adapters.zenoh_security`): with ``[zenoh.security]
+mode = "per_run"`` it writes fresh credentials into ``DIR/zenoh/`` and checks every
+client against them, enforcing the same put rules by username as ``tandem run``'s hub;
+with ``usrpwd`` it uses the lab's files; with ``none`` it checks nothing. Either way it
+writes ``DIR/config.toml``, the config every tandem process then uses: ``hub =
+"router"``, ``mode = "client"``, ``connect`` at this router (a wildcard listen address
+is written as 127.0.0.1: on another host, put the router's address there).
+"""
+
+from __future__ import annotations
+
+import pathlib
+import sys
+import threading
+
+from gcs.config import Config, config_from_dict, config_to_dict, save_config
+
+
+def _connect_endpoint(listen: str) -> str:
+    """Where a client on this host reaches an endpoint the router listens on."""
+    proto, _, addr = listen.partition("/")
+    host, _, port = addr.rpartition(":")
+    if host in ("0.0.0.0", "[::]", ""):
+        host = "127.0.0.1"
+    return f"{proto}/{host}:{port}"
+
+
+def client_config(cfg: Config, listen: list[str], out_dir: pathlib.Path) -> Config:
+    """The config of this router's clients: every process a client of ``listen``, with
+    the router's credentials (fresh ones written into ``out_dir/zenoh`` for per_run)."""
+    from gcs.adapters.zenoh_security import ROUTER, provision_run_credentials
+
+    d = config_to_dict(cfg)
+    z = d["zenoh"]
+    z["connect"] = [_connect_endpoint(e) for e in listen]
+    z["gcs_listen"] = list(listen)
+    z["node_listen"] = []
+    if z["security"]["mode"] == "per_run":
+        # Validated only after the credentials exist (hub router + per_run is refused).
+        z["hub"] = "gcs"
+        return provision_run_credentials(config_from_dict(d, source="<router config>"), out_dir, hub=ROUTER)
+    z["hub"] = ROUTER
+    z["mode"] = "client"
+    return config_from_dict(d, source="<router config>")
+
+
+def serve(cfg: Config, *, listen: list[str], out_dir: pathlib.Path, stop: threading.Event,
+          on_ready=None) -> int:
+    """Run the router until ``stop`` is set; returns the exit status."""
+    import zenoh
+
+    from gcs.adapters.bus import router_settings
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    clients = client_config(cfg, listen, out_dir)
+    path = save_config(clients, out_dir / "config.toml")
+    try:
+        session = zenoh.open(router_settings(clients, listen=tuple(listen)).to_zenoh())
+    except zenoh.ZError as exc:
+        # An endpoint that cannot be opened (a port in use) is a configuration error.
+        print(f"tandem router: cannot listen on {', '.join(listen)}: {exc}", file=sys.stderr, flush=True)
+        return 2
+    with session:
+        sec = clients.zenoh.security
+        auth = "no authentication" if sec.mode == "none" else f"users checked against {sec.dictionary_file}"
+        print(f"router up: listening on {', '.join(listen)} ({auth}); every process joins with --config {path}",
+              flush=True)
+        if on_ready is not None:
+            on_ready(clients, path)
+        stop.wait()
+    print("router: stopped", flush=True)
+    return 0
+
+
+def cmd_router(args) -> int:
+    from gcs.adapters.recorder import default_run_dir
+    from gcs.config import load_config
+    from gcs.processes.runtime import install_stop_signals
+
+    cfg = load_config(args.config)
+    listen = [args.listen] if args.listen else list(cfg.zenoh.gcs_listen)
+    out = args.out or default_run_dir("runs/router")
+    return serve(cfg, listen=listen, out_dir=out, stop=install_stop_signals())

@@ -1,0 +1,100 @@
+"""`tandem check` against `tandem sim` (the simulated vehicles alone, real processes over
+Zenoh and MAVLink on loopback): every item passes; a wrong MAVLink port and a body the
+mocap does not have fail those items, and only those, with exit 1."""
+
+import json
+import os
+import queue
+import signal
+import threading
+import time
+
+import pytest
+from conftest import write_config_in
+from helpers import processes_mentioning, tandem
+
+from gcs.config import config_from_dict, config_to_dict, load_config, save_config
+from gcs.processes.launcher import free_port
+
+pytestmark = pytest.mark.timeout(240)
+
+
+@pytest.fixture(scope="module")
+def sim_config(tmp_path_factory):
+    """`tandem sim` on free ports; yields the config it printed (with its credentials)."""
+    d = tmp_path_factory.mktemp("check")
+    _, path = write_config_in(d)
+    out = d / "sim"
+    p = tandem("sim", "--config", str(path), "--out", str(out))
+    lines: queue.Queue = queue.Queue()
+    threading.Thread(target=lambda: [lines.put(x) for x in p.stdout], daemon=True).start()
+    try:
+        end = time.monotonic() + 90
+        while True:
+            assert time.monotonic() < end and p.poll() is None, f"tandem sim not up: {p.stderr.read() if p.poll() is not None else ''}"
+            try:
+                if "vehicles up" in lines.get(timeout=0.2):
+                    break
+            except queue.Empty:
+                pass
+        yield out / "config.toml"
+    finally:
+        if p.poll() is None:
+            p.send_signal(signal.SIGINT)  # tandem sim stops its vehicles on Ctrl-C
+            try:
+                p.wait(timeout=20)
+            except Exception:  # noqa: BLE001 - whatever happened, nothing may outlive the test
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+        assert processes_mentioning(str(out)) == []
+
+
+def _check(path, *extra):
+    p = tandem("check", "--config", str(path), *extra)
+    try:
+        stdout, stderr = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    return p.returncode, stdout, stderr
+
+
+def test_check_against_tandem_sim_all_pass(sim_config):
+    rc, stdout, stderr = _check(sim_config, "--json")
+    doc = json.loads(stdout)
+    assert rc == 0 and doc["ok"] is True, f"{stdout}\n{stderr}"
+    assert doc["schema"] == "tandem.check.v1"
+    names = [i["name"] for i in doc["items"]]
+    assert names == ["zenoh", "mocap ugv1", "mocap uav1", "ugv ugv1", "uav1 heartbeat", "uav1 vision",
+                     "uav1 failsafe", "uav1 signing", "uav1 clock"]
+    assert all(set(i) == {"name", "ok", "detail"} and i["ok"] for i in doc["items"])
+    by = {i["name"]: i["detail"] for i in doc["items"]}
+    # The figures the issue names: rate, age, jitter; heartbeat fields; TIMESYNC offset.
+    assert " Hz, age " in by["mocap uav1"] and "jitter" in by["mocap uav1"]
+    assert by["uav1 heartbeat"].startswith("px4, sysid 1,") and "disarmed" in by["uav1 heartbeat"]
+    assert "COM_OF_LOSS_T" in by["uav1 failsafe"] and "COM_OBL_RC_ACT" in by["uav1 failsafe"]
+    assert "offset" in by["uav1 clock"] and "ms" in by["uav1 clock"]
+    # One host, one monotonic clock: the simulated autopilot's TIMESYNC offset is ~0.
+    offset_ms = float(by["uav1 clock"].split("offset ")[1].split(" ms")[0])
+    assert abs(offset_ms) < 5.0
+
+
+def test_check_fails_a_wrong_mavlink_port_and_an_unknown_body(sim_config, tmp_path):
+    d = config_to_dict(load_config(sim_config))
+    uav1 = d["team"]["followers"][0]
+    ghost = {**uav1, "name": "ghost", "sysid": 7, "start_m": [-2.6, -0.2],
+             "mavlink": f"udp:127.0.0.1:{free_port('udp')}"}
+    uav1["mavlink"] = f"udp:127.0.0.1:{free_port('udp')}"  # nobody there
+    d["team"]["followers"].append(ghost)
+    bad = save_config(config_from_dict(d, source="<test>"), tmp_path / "bad.toml")
+    t0 = time.monotonic()
+    rc, stdout, stderr = _check(bad)
+    assert rc == 1, f"{stdout}\n{stderr}"
+    status = {line[6:24].strip(): line[:4] for line in stdout.splitlines() if line[:4] in ("PASS", "FAIL")}
+    assert status["mocap ghost"] == "FAIL" and status["uav1 heartbeat"] == "FAIL"
+    assert status["ghost heartbeat"] == "FAIL"
+    # What is really there still passes: the check judges item by item.
+    assert status["zenoh"] == status["mocap ugv1"] == status["mocap uav1"] == status["ugv ugv1"] == "PASS"
+    assert "check: " in stdout and "failed" in stdout.splitlines()[-1]
+    assert time.monotonic() - t0 < 30  # bounded by the heartbeat timeout and the windows
