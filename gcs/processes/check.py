@@ -13,7 +13,11 @@ the :class:`Probe` and returns :class:`Item` s):
   rate Hz, age ms, inter-arrival jitter ms (standard deviation), tracking valid, inside
   the lab volume; with ``[mocap.source] backend = "motioncapture"`` the lab's bridge
   (``tandem mocap-bridge``) is started as a child for the check and stopped after it.
-- ``ugv``: its liveliness token and its state reports (rate Hz, age ms, mode).
+- ``ugv <name>``: alive on its link and its state fresh, as the station's own UGV link
+  (:func:`gcs.adapters.links.ugv.make_ugv_link`) judges them over the window, with
+  figures: for ``link = "zenoh"`` the state reports' rate, age and jitter; for
+  ``"mavlink"`` a read-only MAVLink link to the rover (its heartbeat and mode: the
+  station's rover link would arm it, so it is not used here).
 - per UAV: ``<uav> heartbeat`` (rate, age, flavour, sysid, mode, armed: a vehicle armed
   before the run fails), ``<uav> vision`` (the estimator's vision aiding parameter and a
   fresh local position estimate), ``<uav> failsafe`` (offboard/GCS loss timeouts and
@@ -30,14 +34,16 @@ that address is taken (a GCS is up) it joins as a node. With ``hub = "supervisor
 
 from __future__ import annotations
 
+import itertools
 import json
 import logging
 import math
 import os
 import pathlib
+import shutil
 import statistics
-import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -122,7 +128,7 @@ def rate_age_jitter(arrivals_ns: list[int], now_ns: int) -> tuple[float, float, 
     age_ms = (now_ns - arrivals_ns[-1]) * 1e-6
     if len(arrivals_ns) < 2:
         return 0.0, age_ms, math.nan, math.inf
-    gaps = [(b - a) * 1e-6 for a, b in zip(arrivals_ns, arrivals_ns[1:])]
+    gaps = [(b - a) * 1e-6 for a, b in itertools.pairwise(arrivals_ns)]
     span_s = (arrivals_ns[-1] - arrivals_ns[0]) * 1e-9
     rate = (len(arrivals_ns) - 1) / span_s if span_s > 0 else math.inf
     return rate, age_ms, statistics.pstdev(gaps), max(gaps)
@@ -142,6 +148,11 @@ class Probe:
     """Why no pose can arrive (the bridge child exited or never published)."""
     ugv_state: _Arrivals = field(default_factory=_Arrivals)
     ugv_alive: bool = False
+    ugv_polls: list[tuple[bool, bool]] = field(default_factory=list)
+    """(alive, speed fresh) of the UGV link's status, polled through the window."""
+    ugv_error: str = ""
+    ugv_mavlink: object = None
+    """``link = "mavlink"``: the read-only link to the rover."""
     window_end_ns: int = 0
     links: dict[str, object] = field(default_factory=dict)
     link_errors: dict[str, str] = field(default_factory=dict)
@@ -183,9 +194,8 @@ def check_mocap(p: Probe) -> list[Item]:
         rate, age, jitter, gap = rate_age_jitter([rx for rx, _ in valid], p.window_end_ns)
         name = f"mocap {body}"
         if not valid:
-            why = p.mocap_error or (f"{len(got)} poses, none tracking-valid" if got else "no pose")
-            items.append(Item(name, False, f"{why} within {MOCAP_WINDOW_S:g} s"
-                              + (f" ({bad} malformed)" if bad else "")))
+            why = (f"{len(got)} poses, none tracking-valid" if got else "no pose") + f" within {MOCAP_WINDOW_S:g} s"
+            items.append(Item(name, False, (p.mocap_error or why) + (f" ({bad} malformed)" if bad else "")))
             continue
         pos = valid[-1][1].position_m
         inside = all(a <= x <= b for a, x, b in zip(lo, pos, hi))
@@ -208,20 +218,37 @@ def check_ugv(p: Probe) -> list[Item]:
     from gcs.adapters.schemas import UgvState
 
     cfg = p.cfg
-    got, bad = p.ugv_state.decoded(UgvState)
-    rate, age, jitter, _ = rate_age_jitter([rx for rx, _ in got], p.window_end_ns)
-    # The same freshness the station's UGV link applies (a few report periods).
-    max_age_ms = 3e3 / cfg.sim.ugv.state_hz
     name = f"ugv {cfg.ugv.name}"
+    if p.ugv_error:
+        return [Item(name, False, p.ugv_error)]
+    if cfg.ugv.link == "mavlink":
+        link = p.ugv_mavlink
+        u = cfg.ugv.mavlink
+        if link is None or not link.status().connected:
+            return [Item(name, False, f"no heartbeat from sysid {u.sysid} at {u.url} within "
+                                      f"{cfg.mavlink.heartbeat_timeout_s:g} s")]
+        st = link.status()
+        return [Item(name, not st.armed, f"mavlink {st.autopilot}, sysid {u.sysid}, mode {st.mode}, "
+                     f"{'ARMED before the run' if st.armed else 'disarmed'}, heartbeat age "
+                     f"{st.heartbeat_age_s * 1e3:.0f} ms at {u.url}")]
+    n = len(p.ugv_polls)
+    alive = sum(a for a, _ in p.ugv_polls)
+    fresh = sum(f for _, f in p.ugv_polls)
+    # Alive and fresh at the end of the window, and for most of it (a flapping link fails).
+    ok = n > 0 and p.ugv_polls[-1] == (True, True) and fresh >= 0.9 * n
+    seen = f"{cfg.ugv.link} link: alive {alive}/{n}, state fresh {fresh}/{n} polls"
+    if cfg.ugv.link != "zenoh":
+        return [Item(name, ok, seen)]
+    got, bad = p.ugv_state.decoded(UgvState)
     if not got:
-        return [Item(name, False, f"{'alive' if p.ugv_alive else 'no liveliness token'}; no state report "
-                     f"within {MOCAP_WINDOW_S:g} s" + (f" ({bad} malformed)" if bad else ""))]
+        return [Item(name, False, f"{seen}; no state report within {MOCAP_WINDOW_S:g} s"
+                     + (f" ({bad} malformed)" if bad else ""))]
+    rate, age, jitter, _ = rate_age_jitter([rx for rx, _ in got], p.window_end_ns)
     st = got[-1][1]
-    fresh = age <= max_age_ms
-    ok = p.ugv_alive and fresh and math.isfinite(st.speed_mps) and not st.faults
-    detail = (f"{'alive' if p.ugv_alive else 'NO liveliness token'}; state {rate:.1f} Hz, age {age:.1f} ms "
-              f"(fresh <= {max_age_ms:.0f} ms), jitter {jitter:.2f} ms, mode {st.mode}, speed {st.speed_mps:.2f} m/s")
+    detail = (f"{seen}; state {rate:.1f} Hz, age {age:.1f} ms, jitter {jitter:.2f} ms, mode {st.mode}, "
+              f"speed {st.speed_mps:.2f} m/s")
     if st.faults:
+        ok = False
         detail += f", faults {', '.join(st.faults)}"
     return [Item(name, ok, detail)]
 
@@ -297,8 +324,8 @@ def check_uav_failsafe(p: Probe, f) -> Item:
         loss_t, act = _param(p, f, "COM_OF_LOSS_T"), _param(p, f, "COM_OBL_RC_ACT")
         if loss_t is None or act is None:
             return Item(name, False, "COM_OF_LOSS_T / COM_OBL_RC_ACT unreadable")
-        parts = [f"offboard loss after {loss_t:g} s (COM_OF_LOSS_T) -> {_PX4_OBL_ACTIONS.get(int(act), act)} "
-                 f"(COM_OBL_RC_ACT {int(act)})"]
+        obl = _PX4_OBL_ACTIONS.get(int(act), act)
+        parts = [f"offboard loss after {loss_t:g} s (COM_OF_LOSS_T) -> {obl} (COM_OBL_RC_ACT {int(act)})"]
         hold = _param(p, f, "COM_FAIL_ACT_T")
         if hold is not None:
             parts.append(f"hold {hold:g} s first (COM_FAIL_ACT_T)")
@@ -397,34 +424,34 @@ def _connected(bus) -> int:
     return len(list(info.routers_zid())) + len(list(info.peers_zid()))
 
 
-def _start_bridge(cfg, config_path, probe: Probe):
+def _start_bridge(cfg, config_path, probe: Probe, log_dir: pathlib.Path):
     """The lab's mocap bridge for the duration of the check, when the config asks for
     one (``[mocap.source] backend = "motioncapture"``); None otherwise."""
-    source = getattr(cfg.mocap, "source", None)
-    if source is None or getattr(source, "backend", "zenoh") != "motioncapture":
+    from gcs.processes.launcher import Child
+
+    if cfg.mocap.source.backend != "motioncapture":
         return None
     if config_path is None:
         probe.mocap_error = "mocap-bridge needs the config as a file (--config)"
         return None
     argv = [sys.executable, "-m", "gcs.cli", "mocap-bridge", "--config", str(config_path)]
-    return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
-                            stdin=subprocess.DEVNULL, start_new_session=True)
+    return Child("mocap-bridge", argv, log_path=log_dir / "mocap-bridge.log", ready_text="\0")
 
 
-def _stop_bridge(child, probe: Probe, timeout_s: float) -> None:
+def _stop_bridge(child, probe: Probe) -> None:
     if child is None:
         return
-    if child.poll() is not None and not probe.mocap_error:
-        err = (child.stderr.read() or "").strip().splitlines()
-        probe.mocap_error = f"mocap-bridge exited with {child.returncode}" + (f": {err[-1]}" if err else "")
-    if child.poll() is None:
-        child.terminate()
-        try:
-            child.wait(timeout=5)
-        except subprocess.TimeoutExpired:
-            child.kill()
-            child.wait()
-    child.stderr.close()
+    last = child.lines[-1] if child.lines else ""
+    if not child.alive() and not probe.mocap_error:
+        probe.mocap_error = f"mocap-bridge exited with {child.proc.returncode}" + (f": {last}" if last else "")
+    elif not any(a.samples for a in probe.mocap.values()) and not probe.mocap_error:
+        probe.mocap_error = ("mocap-bridge published nothing within connect_timeout_s + 1 s"
+                             + (f" (it said: {last})" if last else ""))
+    # Killed, not asked: it only reads the mocap, and its reader dies with it
+    # (PR_SET_PDEATHSIG); a graceful stop would add half a second to every check.
+    if child.alive():
+        child.proc.kill()
+    child.reap(5.0)
 
 
 def _timesync(link, probe: Probe, name: str) -> None:
@@ -451,11 +478,13 @@ def _timesync(link, probe: Probe, name: str) -> None:
 def observe(cfg, *, config_path: pathlib.Path | None = None) -> Probe:
     """Open everything, watch for the window, read what is asked, close everything."""
     from gcs.adapters.links.mavlink import MavlinkLink
+    from gcs.adapters.links.mavlink.signing import signing_key_from_config
     from gcs.adapters.schemas import Keys
 
     probe = Probe(cfg)
     keys = Keys(cfg.deployment.name)
-    bridge = _start_bridge(cfg, config_path, probe)
+    log_dir = pathlib.Path(tempfile.mkdtemp(prefix="tandem-check-"))
+    bridge = _start_bridge(cfg, config_path, probe, log_dir)
     bridge_t0 = time.monotonic()
     bus = _open_bus(cfg, probe)
     links: dict[str, MavlinkLink] = {}
@@ -467,12 +496,22 @@ def observe(cfg, *, config_path: pathlib.Path | None = None) -> Probe:
                 subs.append(bus.session.declare_subscriber(keys.mocap_pose(body), probe.mocap[body]))
             subs.append(bus.session.declare_subscriber(keys.ugv_state(cfg.ugv.name), probe.ugv_state))
             alive = bus.watch_alive()
+        ugv = _open_ugv(cfg, bus, probe, links)
         for f in cfg.team.followers:
             try:
                 links[f.name] = MavlinkLink.from_config(f, cfg.mavlink).open()
             except (OSError, ValueError) as exc:
                 probe.link_errors[f.name] = f"cannot open {f.mavlink}: {exc}"
         probe.links = dict(links)
+        if cfg.ugv.link == "mavlink":
+            u = cfg.ugv.mavlink
+            try:
+                links[f"ugv {cfg.ugv.name}"] = MavlinkLink(
+                    u.url, target_system=u.sysid, source_system=cfg.mavlink.gcs_sysid,
+                    source_component=cfg.mavlink.gcs_compid, signing_key=signing_key_from_config(cfg.mavlink),
+                    heartbeat_timeout_s=cfg.mavlink.heartbeat_timeout_s, name=cfg.ugv.name).open()
+            except (OSError, ValueError) as exc:
+                probe.ugv_error = f"cannot open {u.url}: {exc}"
         t0 = time.monotonic()
         if bus is not None:
             while time.monotonic() - t0 < _ZENOH_CONNECT_S and _connected(bus) == 0:
@@ -483,19 +522,27 @@ def observe(cfg, *, config_path: pathlib.Path | None = None) -> Probe:
                 a.restart()
         window_end = time.monotonic() + MOCAP_WINDOW_S
         hb_end = t0 + cfg.mavlink.heartbeat_timeout_s
+        # A bridge gets connect_timeout_s + 1 s from its start to deliver a first pose.
+        bridge_deadline = bridge_t0 + cfg.mocap.source.connect_timeout_s + 1.0
         if bridge is not None:
-            # The bridge gets connect_timeout_s + 1 s from its start to deliver poses.
-            window_end = max(window_end, bridge_t0 + cfg.mocap.source.connect_timeout_s + 1.0)
+            window_end = max(window_end, bridge_deadline)
         asked: set[str] = set()
         while True:
             for n, lk in links.items():
                 if n not in asked and lk.status().connected:
                     asked.add(n)
-                    _read_params(lk, probe, n)
-                    _timesync(lk, probe, n)
+                    if n in probe.links:  # a UAV (a MAVLink rover gets its heartbeat judged only)
+                        _read_params(lk, probe, n)
+                        _timesync(lk, probe, n)
+            if ugv is not None:
+                st = ugv.ugv_status(time.monotonic_ns())
+                probe.ugv_polls.append((st.alive, math.isfinite(st.speed_mps)))
             now = time.monotonic()
-            if bridge is not None and bridge.poll() is not None and now < window_end:
-                window_end = now  # it died: nothing more will come
+            if bridge is not None and now < window_end and (
+                    not bridge.alive() or (now >= bridge_deadline and not any(a.samples for a in probe.mocap.values()))):
+                window_end = now  # it died, or never delivered: nothing more will come
+            if bus is not None:
+                probe.zenoh_peers = max(probe.zenoh_peers, _connected(bus))
             waiting = [n for n in links if n not in asked]
             if now >= window_end and (not waiting or now >= hb_end):
                 break
@@ -503,23 +550,38 @@ def observe(cfg, *, config_path: pathlib.Path | None = None) -> Probe:
         for a in (*probe.mocap.values(), probe.ugv_state):
             a.freeze()
         probe.window_end_ns = time.monotonic_ns()
+        probe.ugv_mavlink = links.get(f"ugv {cfg.ugv.name}")
         if bus is not None:
-            probe.zenoh_peers = _connected(bus)
             probe.alive = set(alive.poll()) - {"check"}
             probe.ugv_alive = cfg.ugv.name in probe.alive
         return probe
     finally:
-        _stop_bridge(bridge, probe, 5.0)
+        _stop_bridge(bridge, probe)
+        shutil.rmtree(log_dir, ignore_errors=True)
         for s in subs:
             try:
                 s.undeclare()
-            except Exception:  # noqa: BLE001 - closing the session undeclares it anyway
-                pass
+            except Exception:  # closing the session undeclares it anyway
+                log.debug("undeclare failed", exc_info=True)
         if bus is not None:
             bus.close()
         # The links' counters and status stay readable after close (the items read them).
         for lk in links.values():
             lk.close()
+
+
+def _open_ugv(cfg, bus, probe: Probe, links: dict):
+    """The station's own UGV link (zenoh, ros2), only ever asked for its status; None for
+    a MAVLink rover (read through a plain link: the station's would arm it)."""
+    from gcs.adapters.links.ugv import make_ugv_link
+
+    if cfg.ugv.link == "mavlink" or bus is None:
+        return None
+    try:
+        return make_ugv_link(cfg, bus)  # closed with the bus
+    except Exception as exc:  # noqa: BLE001 - a link that cannot open is this item's failure
+        probe.ugv_error = f"{cfg.ugv.link} link: cannot open: {exc}"
+        return None
 
 
 def _read_params(link, probe: Probe, name: str) -> None:
