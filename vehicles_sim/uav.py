@@ -83,7 +83,7 @@ class SimUav:
         seed = seed if seed is not None else np.random.SeedSequence([cfg.sim.seed, f.sysid])
         rng_wind, rng_noise = (np.random.default_rng(s) for s in seed.spawn(2))
         self.wind = WindModel(wind_params(cfg), rng=rng_wind)
-        self._noise = normal_stream(rng_noise).take
+        self._noise = normal_stream(rng_noise)
         self.imu_rate_sd = cfg.sim.imu_rate_noise_radps
         self.imu_att_sd = cfg.sim.imu_attitude_noise_rad
         self.ap = Autopilot(
@@ -115,15 +115,16 @@ class SimUav:
         q = self.quad
         ticked = self.k % self.n_att == 0
         if ticked:
-            n = self._noise
+            # Seven draws per tick, in this order: attitude, rates, barometer.
+            n0, n1, n2, n3, n4, n5, n6 = self._noise.take_n(7)
             roll, pitch, yaw = q.rpy_rad()
             p, qq, rr = q.rates_radps
             att, rate = self.imu_att_sd, self.imu_rate_sd
             self.motor_cmd = self.ap.update(
                 self.t_s,
-                rpy_rad=(roll + att * n(), pitch + att * n(), wrap_pi(yaw + att * n())),
-                rates_radps=(p + rate * n(), qq + rate * n(), rr + rate * n()),
-                baro_alt_m=q.position_m[2] + BARO_NOISE_M * n(),
+                rpy_rad=(roll + att * n0, pitch + att * n1, wrap_pi(yaw + att * n2)),
+                rates_radps=(p + rate * n3, qq + rate * n4, rr + rate * n5),
+                baro_alt_m=q.position_m[2] + BARO_NOISE_M * n6,
                 ground_contact=q.landed,
             )
         q.step(self.dt_s, self.motor_cmd, self.wind.step(self.dt_s))

@@ -211,19 +211,24 @@ class BodyEstimator:
         simulation), ``seq`` the sender's frame number (None: not checked)."""
         p = self.params
         arrival = t_exposure_s if arrival_s is None else arrival_s
+        # Scalars, not generators: this runs for every body of every mocap frame.
+        isfinite = math.isfinite
         try:
-            pos = (float(position_m[0]), float(position_m[1]), float(position_m[2]))
-            q = tuple(float(c) for c in quaternion_wxyz)
-            finite = len(q) == 4 and all(map(math.isfinite, (t_exposure_s, arrival, *pos, *q)))
+            px, py, pz = float(position_m[0]), float(position_m[1]), float(position_m[2])
+            qw, qx, qy, qz = quaternion_wxyz
+            qw, qx, qy, qz = float(qw), float(qx), float(qy), float(qz)
+            finite = isfinite(t_exposure_s + arrival + px + py + pz + qw + qx + qy + qz) or all(
+                map(isfinite, (t_exposure_s, arrival, px, py, pz, qw, qx, qy, qz)))
         except (TypeError, ValueError, IndexError):
             finite = False
         if not finite:
-            return self._reject("rejected_invalid", arrival if math.isfinite(arrival) else -math.inf)
-        n2 = sum(c * c for c in q)
+            return self._reject("rejected_invalid", arrival if isfinite(arrival) else -math.inf)
+        pos = (px, py, pz)
+        n2 = qw * qw + qx * qx + qy * qy + qz * qz
         if (
             not tracking_valid
             or not _QUAT_NORM2_RANGE[0] <= n2 <= _QUAT_NORM2_RANGE[1]
-            or max(map(abs, pos)) > _MAX_ABS_POSITION_M
+            or max(abs(px), abs(py), abs(pz)) > _MAX_ABS_POSITION_M
             # A monotonic clock in seconds never gets near this; beyond it the filter's
             # arithmetic (x + v dt, differences of huge times) loses every digit.
             or max(abs(t_exposure_s), abs(arrival)) > _MAX_ABS_TIME_S
@@ -236,7 +241,7 @@ class BodyEstimator:
         if -lead > p.max_latency_s:
             return self._reject("rejected_late", arrival)
         n = math.sqrt(n2)
-        roll, pitch, yaw = euler_from_quat(tuple(c / n for c in q))
+        roll, pitch, yaw = euler_from_quat((qw / n, qx / n, qy / n, qz / n))
         cand = _Candidate(t_exposure_s, arrival, seq, pos, (roll, pitch, yaw))
         if self._t is None:
             # Nothing known yet: the first plausible sample is all there is. (A wrong
@@ -256,23 +261,24 @@ class BodyEstimator:
                 return self._reject("rejected_seq", arrival)
             elif seq > self._seq + 1:
                 self.counters["seq_gaps"] += 1
-        xp = [self._x[i] + self._v[i] * dt for i in range(3)]
-        r = [pos[i] - xp[i] for i in range(3)]
+        x, v = self._x, self._v
+        xp0, xp1, xp2 = x[0] + v[0] * dt, x[1] + v[1] * dt, x[2] + v[2] * dt
+        r0, r1, r2 = px - xp0, py - xp1, pz - xp2
         jumped = (
-            math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2]) > p.gate_m
+            math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) > p.gate_m
             or _dist(pos, self._raw) > p.max_speed_mps * dt + p.gate_m
         )
         if restart or jumped:
-            if self._reacquire(cand, xp, dt):
+            if self._reacquire(cand, [xp0, xp1, xp2], dt):
                 return True
             return self._reject("rejected_seq" if restart and not jumped else "rejected_jump", arrival)
-        self._candidates = []
+        if self._candidates:
+            self._candidates = []
         a, b = p.position_gain, p.velocity_gain
-        for i in range(3):
-            self._x[i] = xp[i] + a * r[i]
-            self._v[i] += b * r[i] / dt
+        self._x = [xp0 + a * r0, xp1 + a * r1, xp2 + a * r2]
+        v = [v[0] + b * r0 / dt, v[1] + b * r1 / dt, v[2] + b * r2 / dt]
         # The velocity gain over a tiny dt could kick the velocity: never beyond the body's.
-        self._v = _clamp_norm(self._v, p.max_speed_mps)
+        self._v = _clamp_norm(v, p.max_speed_mps)
         yp = self._yaw + self._yaw_rate * dt
         ry = wrap_pi(yaw - yp)
         self._yaw = yp + a * ry
@@ -335,15 +341,16 @@ class BodyEstimator:
         dt = min(max(0.0, dt), p.stale_after_s + p.max_latency_s) if math.isfinite(dt) else 0.0
         x, v = self._x, self._v
         pos = (x[0] + v[0] * dt, x[1] + v[1] * dt, x[2] + v[2] * dt)
+        # Positional (the fields' order): keywords cost a third more, at every query.
         return BodyEstimate(
-            t_s=t_s,
-            position_m=pos,
-            velocity_mps=(v[0], v[1], v[2]),
-            roll_rad=self._roll,
-            pitch_rad=self._pitch,
-            yaw_rad=wrap_pi(self._yaw + self._yaw_rate * dt),
-            yaw_rate_radps=self._yaw_rate,
-            age_s=age,
+            t_s,
+            pos,
+            (v[0], v[1], v[2]),
+            self._roll,
+            self._pitch,
+            wrap_pi(self._yaw + self._yaw_rate * dt),
+            self._yaw_rate,
+            age,
             # A non-finite prediction is never a pose to fly on, whatever its age.
-            healthy=-_AGE_EPS_S <= age <= p.stale_after_s and math.isfinite(pos[0] + pos[1] + pos[2]),
+            -_AGE_EPS_S <= age <= p.stale_after_s and math.isfinite(pos[0] + pos[1] + pos[2]),
         )

@@ -139,6 +139,8 @@ class Station:
         self._coop_t0: float | None = None
         self._last_steer = 0.0
         self._ugv_lateral_m = 0.0
+        self._ff_key: tuple | None = None
+        self._ff: tuple[tuple[float, float], float] = ((0.0, 0.0), 0.0)
         self.mocap_rejected = 0
         self.mocap_unknown = 0
 
@@ -185,22 +187,31 @@ class Station:
         phase_before = self.mission.phase
         ugv_speed = ugv.speed_mps if math.isfinite(ugv.speed_mps) else math.hypot(*leader.velocity_mps[:2])
 
-        statuses = [uavs.get(n) for n in self.followers]
-        connected = all(s is not None and s.connected for s in statuses)
-        live = [s for s in statuses if s is not None and s.connected]
+        # The mission's inputs in one pass over the followers (this runs every cycle).
+        connected = all_armed = all_offboard = all_landed = at_height = True
+        any_armed = False
+        for n, f in self.followers.items():
+            st = uavs.get(n)
+            if st is None or not st.connected:
+                connected = False
+            else:
+                all_armed = all_armed and st.armed
+                all_offboard = all_offboard and st.offboard
+                all_landed = all_landed and st.landed
+                any_armed = any_armed or st.armed
+            if not abs(ests[n].position_m[2] - f.formation.height_m) < _AT_HEIGHT_TOL_M:
+                at_height = False
         inputs = MissionInputs(
             bodies_tracked=all(e.healthy for e in ests.values()),
             uavs_connected=connected,
             ugv_alive=ugv.alive,
-            uavs_armed=connected and all(s.armed for s in live),
-            uavs_offboard=connected and all(s.offboard for s in live),
-            uavs_landed=all(s.landed for s in live),
-            uavs_at_height=all(
-                abs(ests[n].position_m[2] - f.formation.height_m) < _AT_HEIGHT_TOL_M for n, f in self.followers.items()
-            ),
+            uavs_armed=connected and all_armed,
+            uavs_offboard=connected and all_offboard,
+            uavs_landed=all_landed,
+            uavs_at_height=at_height,
             ugv_stopped=abs(ugv_speed) < _UGV_STOPPED_MPS,
             takeoff_ramp_done=all(self._takeoff_done(t_s, f) for f in self.followers.values()),
-            any_armed=any(s.armed for s in live),
+            any_armed=any_armed,
         )
         self._failsafe_checks(t_s, ests, ugv, uavs, ugv_speed)
         phase = self.mission.update(t_s, inputs)
@@ -212,7 +223,7 @@ class Station:
         requests: list[Request] = []
         for name, f in self.followers.items():
             setpoints[name] = self._uav_control(t_s, phase, f, ests[name], leader, uavs.get(name))
-            requests.extend(self._requests(t_s, phase, f, uavs.get(name)))
+            requests.extend(self._requests(t_s, phase, f, uavs.get(name), ests[name].healthy))
         return StationOutput(
             t_s=t_s,
             phase=phase,
@@ -263,7 +274,8 @@ class Station:
         sf = self.cfg.safety
         lo, hi = sf.lab_min_m, sf.lab_max_m
         for name, e in ests.items():
-            if e.healthy and not all(lo[i] <= e.position_m[i] <= hi[i] for i in range(3)):
+            x, y, z = e.position_m
+            if e.healthy and not (lo[0] <= x <= hi[0] and lo[1] <= y <= hi[1] and lo[2] <= z <= hi[2]):
                 fs(t_s, "lab_bounds", f"{name} at {tuple(round(v, 2) for v in e.position_m)} is outside the lab")
         if ph in (Phase.HOVER, Phase.JOIN, Phase.COOPERATIVE, Phase.STOP):
             # In flight under the GCS: armed, in the mode it asked for, near the reference.
@@ -363,7 +375,18 @@ class Station:
              (self.profile.reference_at(t_s - self._coop_t0 + h) for h in (-dt_s, dt_s))]
         return (w[1] - w[0]) / (2.0 * dt_s)
 
+    def _leader_feedforward(self, t_s: float) -> tuple[tuple[float, float], float]:
+        """(planned acceleration, planned yaw acceleration) of the leader at ``t_s``: the
+        same for every follower, so computed once per cycle (it is four evaluations of
+        the plan, which made it the formation's largest cost with 8 followers)."""
+        key = (t_s, self.mission.phase, self._coop_t0)
+        if self._ff_key != key:
+            self._ff = (self._leader_accel(t_s), self._leader_yaw_accel(t_s))
+            self._ff_key = key
+        return self._ff
+
     def _formation(self, t_s: float, f: _Follower, e: BodyEstimate, leader: BodyEstimate) -> FormationReference:
+        accel, yaw_accel = self._leader_feedforward(t_s)
         ref = formation_reference(
             f.formation,
             leader_xy_m=(leader.position_m[0], leader.position_m[1]),
@@ -372,8 +395,8 @@ class Station:
             leader_yaw_rate_radps=leader.yaw_rate_radps,
             follower_xy_m=(e.position_m[0], e.position_m[1]),
             previous_direction=f.direction,
-            leader_accel_mps2=self._leader_accel(t_s),
-            leader_yaw_accel_radps2=self._leader_yaw_accel(t_s),
+            leader_accel_mps2=accel,
+            leader_yaw_accel_radps2=yaw_accel,
         )
         f.direction = ref.direction
         return ref
@@ -465,7 +488,9 @@ class Station:
         f.view.setpoint = sp
         return sp
 
-    def _requests(self, t_s: float, phase: Phase, f: _Follower, st: UavStatus | None) -> list[Request]:
+    def _requests(
+        self, t_s: float, phase: Phase, f: _Follower, st: UavStatus | None, tracked: bool
+    ) -> list[Request]:
         if st is None or not st.connected:
             return []
         want: list[str] = []
@@ -482,7 +507,7 @@ class Station:
             elif st.armed:
                 want.append(Action.LAND)
         elif phase in AIRBORNE and not st.landed and (
-            not self.estimators[f.name].estimate(t_s).healthy or (phase == Phase.LANDING and not st.offboard)
+            not tracked or (phase == Phase.LANDING and not st.offboard)
         ):
             # No pose, or out of the GCS's hands (a mode it did not ask for): the
             # autopilot's own landing, which flies on its own estimate.

@@ -25,6 +25,14 @@ class BlockStream:
         self._i += 1
         return v
 
+    def take_n(self, n: int) -> list[float]:
+        """The next ``n`` numbers: the same as ``n`` calls of :meth:`take`, in one."""
+        i, buf = self._i, self._buf
+        if i + n <= len(buf):
+            self._i = i + n
+            return buf[i:i + n]
+        return [self.take() for _ in range(n)]
+
 
 def normal_stream(rng: np.random.Generator) -> BlockStream:
     """Standard normals."""

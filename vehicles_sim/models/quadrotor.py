@@ -300,7 +300,7 @@ class Quadrotor:
         "_wx", "_wy", "_wz",
         "_m1", "_m2", "_m3", "_m4",
         "_wind",
-        "_k",
+        "_k", "_jdiff",
         "_lag_dt", "_lag_half",
     )
 
@@ -337,6 +337,7 @@ class Quadrotor:
             params.motor_speed_max_radps,
             params.mass_kg * params.gravity_mps2,
         )
+        self._jdiff = (jy - jz, jz - jx, jx - jy)  # eq. 3's gyroscopic coefficients
         self._lag_dt = -1.0
         self._lag_half = 0.0
         self._wind: Vec3 = (0.0, 0.0, 0.0)
@@ -526,42 +527,91 @@ class Quadrotor:
         n1, n2, n3, n4 = u1 + e1 * a_full, u2 + e2 * a_full, u3 + e3 * a_full, u4 + e4 * a_full
         self._m1, self._m2, self._m3, self._m4 = n1, n2, n3, n4
 
-        wrench = self._motor_wrench
-        t0, tx0, ty0, tz0, h0 = wrench(m1, m2, m3, m4)
-        t2, tx2, ty2, tz2, h2 = wrench(n1, n2, n3, n4)
-
+        kf, d, km, jr, inv_m, g, dx, dy, dz, jx, jy, jz = k[:12]
+        jyz, jzx, jxy = self._jdiff
+        f1, f2, f3, f4 = kf * m1 * m1, kf * m2 * m2, kf * m3 * m3, kf * m4 * m4
+        t0 = f1 + f2 + f3 + f4
+        tx0 = d * (-f1 + f2 + f3 - f4)
+        ty0 = d * (-f1 + f2 - f3 + f4)
+        tz0 = km * (-f1 - f2 + f3 + f4)
+        h0 = jr * (m1 + m2 - m3 - m4)
+        f1, f2, f3, f4 = kf * n1 * n1, kf * n2 * n2, kf * n3 * n3, kf * n4 * n4
+        t2 = f1 + f2 + f3 + f4
+        tx2 = d * (-f1 + f2 + f3 - f4)
+        ty2 = d * (-f1 + f2 - f3 + f4)
+        tz2 = km * (-f1 - f2 + f3 + f4)
+        h2 = jr * (n1 + n2 - n3 - n4)
         if self.landed:
             # Thrust is convex in the lag's exp(-t/tau), so its max over the step is at
             # an end; if even that cannot beat weight (less any updraft drag), stay put.
-            if max(t0, t2) - k[14] + k[8] * ez <= 0.0:
+            if max(t0, t2) - k[14] + dz * ez <= 0.0:
                 return
-        t1, tx1, ty1, tz1, h1 = wrench(
-            u1 + e1 * a_half, u2 + e2 * a_half, u3 + e3 * a_half, u4 + e4 * a_half
-        )
+        b1, b2, b3, b4 = u1 + e1 * a_half, u2 + e2 * a_half, u3 + e3 * a_half, u4 + e4 * a_half
+        f1, f2, f3, f4 = kf * b1 * b1, kf * b2 * b2, kf * b3 * b3, kf * b4 * b4
+        t1 = f1 + f2 + f3 + f4
+        tx1 = d * (-f1 + f2 + f3 - f4)
+        ty1 = d * (-f1 + f2 - f3 + f4)
+        tz1 = km * (-f1 - f2 + f3 + f4)
+        h1 = jr * (b1 + b2 - b3 - b4)
 
-        # RK4 on (p, v, q, w); position's derivative is the stage velocity.
+        # RK4 on (p, v, q, w); position's derivative is the stage velocity. The wrench
+        # (allocation_matrix) and eq. 2-3 (_rigid_body_derivative) are written out
+        # inline at each stage: the calls and their tuples were half the step's cost.
+        # Same operations in the same order, so the same bits.
         hh = 0.5 * dt_s
         vx, vy, vz = self._vx, self._vy, self._vz
         qw, qx, qy, qz = self._qw, self._qx, self._qy, self._qz
         p, q, r = self._wx, self._wy, self._wz
-        f = _rigid_body_derivative
+        a1vx = (2.0 * (qx * qz + qw * qy) * t0 - dx * (vx - ex)) * inv_m
+        a1vy = (2.0 * (qy * qz - qw * qx) * t0 - dy * (vy - ey)) * inv_m
+        a1vz = ((1.0 - 2.0 * (qx * qx + qy * qy)) * t0 - dz * (vz - ez)) * inv_m - g
+        a1qw = 0.5 * (-qx * p - qy * q - qz * r)
+        a1qx = 0.5 * (qw * p + qy * r - qz * q)
+        a1qy = 0.5 * (qw * q - qx * r + qz * p)
+        a1qz = 0.5 * (qw * r + qx * q - qy * p)
+        a1p = (tx0 + jyz * q * r - q * h0) / jx
+        a1q = (ty0 + jzx * r * p + p * h0) / jy
+        a1r = (tz0 + jxy * p * q) / jz
+        sv1x, sv1y, sv1z = vx + hh * a1vx, vy + hh * a1vy, vz + hh * a1vz
+        s1w, s1x, s1y, s1z = qw + hh * a1qw, qx + hh * a1qx, qy + hh * a1qy, qz + hh * a1qz
+        s1p, s1q, s1r = p + hh * a1p, q + hh * a1q, r + hh * a1r
+        a2vx = (2.0 * (s1x * s1z + s1w * s1y) * t1 - dx * (sv1x - ex)) * inv_m
+        a2vy = (2.0 * (s1y * s1z - s1w * s1x) * t1 - dy * (sv1y - ey)) * inv_m
+        a2vz = ((1.0 - 2.0 * (s1x * s1x + s1y * s1y)) * t1 - dz * (sv1z - ez)) * inv_m - g
+        a2qw = 0.5 * (-s1x * s1p - s1y * s1q - s1z * s1r)
+        a2qx = 0.5 * (s1w * s1p + s1y * s1r - s1z * s1q)
+        a2qy = 0.5 * (s1w * s1q - s1x * s1r + s1z * s1p)
+        a2qz = 0.5 * (s1w * s1r + s1x * s1q - s1y * s1p)
+        a2p = (tx1 + jyz * s1q * s1r - s1q * h1) / jx
+        a2q = (ty1 + jzx * s1r * s1p + s1p * h1) / jy
+        a2r = (tz1 + jxy * s1p * s1q) / jz
+        sv2x, sv2y, sv2z = vx + hh * a2vx, vy + hh * a2vy, vz + hh * a2vz
+        s2w, s2x, s2y, s2z = qw + hh * a2qw, qx + hh * a2qx, qy + hh * a2qy, qz + hh * a2qz
+        s2p, s2q, s2r = p + hh * a2p, q + hh * a2q, r + hh * a2r
+        a3vx = (2.0 * (s2x * s2z + s2w * s2y) * t1 - dx * (sv2x - ex)) * inv_m
+        a3vy = (2.0 * (s2y * s2z - s2w * s2x) * t1 - dy * (sv2y - ey)) * inv_m
+        a3vz = ((1.0 - 2.0 * (s2x * s2x + s2y * s2y)) * t1 - dz * (sv2z - ez)) * inv_m - g
+        a3qw = 0.5 * (-s2x * s2p - s2y * s2q - s2z * s2r)
+        a3qx = 0.5 * (s2w * s2p + s2y * s2r - s2z * s2q)
+        a3qy = 0.5 * (s2w * s2q - s2x * s2r + s2z * s2p)
+        a3qz = 0.5 * (s2w * s2r + s2x * s2q - s2y * s2p)
+        a3p = (tx1 + jyz * s2q * s2r - s2q * h1) / jx
+        a3q = (ty1 + jzx * s2r * s2p + s2p * h1) / jy
+        a3r = (tz1 + jxy * s2p * s2q) / jz
+        sv3x, sv3y, sv3z = vx + dt_s * a3vx, vy + dt_s * a3vy, vz + dt_s * a3vz
+        s3w, s3x, s3y, s3z = qw + dt_s * a3qw, qx + dt_s * a3qx, qy + dt_s * a3qy, qz + dt_s * a3qz
+        s3p, s3q, s3r = p + dt_s * a3p, q + dt_s * a3q, r + dt_s * a3r
+        a4vx = (2.0 * (s3x * s3z + s3w * s3y) * t2 - dx * (sv3x - ex)) * inv_m
+        a4vy = (2.0 * (s3y * s3z - s3w * s3x) * t2 - dy * (sv3y - ey)) * inv_m
+        a4vz = ((1.0 - 2.0 * (s3x * s3x + s3y * s3y)) * t2 - dz * (sv3z - ez)) * inv_m - g
+        a4qw = 0.5 * (-s3x * s3p - s3y * s3q - s3z * s3r)
+        a4qx = 0.5 * (s3w * s3p + s3y * s3r - s3z * s3q)
+        a4qy = 0.5 * (s3w * s3q - s3x * s3r + s3z * s3p)
+        a4qz = 0.5 * (s3w * s3r + s3x * s3q - s3y * s3p)
+        a4p = (tx2 + jyz * s3q * s3r - s3q * h2) / jx
+        a4q = (ty2 + jzx * s3r * s3p + s3p * h2) / jy
+        a4r = (tz2 + jxy * s3p * s3q) / jz
 
-        a1 = f(k, vx, vy, vz, qw, qx, qy, qz, p, q, r, t0, tx0, ty0, tz0, h0, ex, ey, ez)
-        sv1x, sv1y, sv1z = vx + hh * a1[0], vy + hh * a1[1], vz + hh * a1[2]
-        a2 = f(k, sv1x, sv1y, sv1z,
-               qw + hh * a1[3], qx + hh * a1[4], qy + hh * a1[5], qz + hh * a1[6],
-               p + hh * a1[7], q + hh * a1[8], r + hh * a1[9],
-               t1, tx1, ty1, tz1, h1, ex, ey, ez)
-        sv2x, sv2y, sv2z = vx + hh * a2[0], vy + hh * a2[1], vz + hh * a2[2]
-        a3 = f(k, sv2x, sv2y, sv2z,
-               qw + hh * a2[3], qx + hh * a2[4], qy + hh * a2[5], qz + hh * a2[6],
-               p + hh * a2[7], q + hh * a2[8], r + hh * a2[9],
-               t1, tx1, ty1, tz1, h1, ex, ey, ez)
-        sv3x, sv3y, sv3z = vx + dt_s * a3[0], vy + dt_s * a3[1], vz + dt_s * a3[2]
-        a4 = f(k, sv3x, sv3y, sv3z,
-               qw + dt_s * a3[3], qx + dt_s * a3[4], qy + dt_s * a3[5], qz + dt_s * a3[6],
-               p + dt_s * a3[7], q + dt_s * a3[8], r + dt_s * a3[9],
-               t2, tx2, ty2, tz2, h2, ex, ey, ez)
 
         h6 = dt_s / 6.0
         pz = self._pz + h6 * (vz + 2.0 * (sv1z + sv2z) + sv3z)
@@ -579,19 +629,19 @@ class Quadrotor:
         self._px += h6 * (vx + 2.0 * (sv1x + sv2x) + sv3x)
         self._py += h6 * (vy + 2.0 * (sv1y + sv2y) + sv3y)
         self._pz = pz
-        self._vx = vx + h6 * (a1[0] + 2.0 * (a2[0] + a3[0]) + a4[0])
-        self._vy = vy + h6 * (a1[1] + 2.0 * (a2[1] + a3[1]) + a4[1])
-        self._vz = vz + h6 * (a1[2] + 2.0 * (a2[2] + a3[2]) + a4[2])
-        qw += h6 * (a1[3] + 2.0 * (a2[3] + a3[3]) + a4[3])
-        qx += h6 * (a1[4] + 2.0 * (a2[4] + a3[4]) + a4[4])
-        qy += h6 * (a1[5] + 2.0 * (a2[5] + a3[5]) + a4[5])
-        qz += h6 * (a1[6] + 2.0 * (a2[6] + a3[6]) + a4[6])
+        self._vx = vx + h6 * (a1vx + 2.0 * (a2vx + a3vx) + a4vx)
+        self._vy = vy + h6 * (a1vy + 2.0 * (a2vy + a3vy) + a4vy)
+        self._vz = vz + h6 * (a1vz + 2.0 * (a2vz + a3vz) + a4vz)
+        qw += h6 * (a1qw + 2.0 * (a2qw + a3qw) + a4qw)
+        qx += h6 * (a1qx + 2.0 * (a2qx + a3qx) + a4qx)
+        qy += h6 * (a1qy + 2.0 * (a2qy + a3qy) + a4qy)
+        qz += h6 * (a1qz + 2.0 * (a2qz + a3qz) + a4qz)
         # RK4 does not preserve |q| = 1; project back (does not change the order).
         inv = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
         self._qw, self._qx, self._qy, self._qz = qw * inv, qx * inv, qy * inv, qz * inv
-        self._wx = p + h6 * (a1[7] + 2.0 * (a2[7] + a3[7]) + a4[7])
-        self._wy = q + h6 * (a1[8] + 2.0 * (a2[8] + a3[8]) + a4[8])
-        self._wz = r + h6 * (a1[9] + 2.0 * (a2[9] + a3[9]) + a4[9])
+        self._wx = p + h6 * (a1p + 2.0 * (a2p + a3p) + a4p)
+        self._wy = q + h6 * (a1q + 2.0 * (a2q + a3q) + a4q)
+        self._wz = r + h6 * (a1r + 2.0 * (a2r + a3r) + a4r)
 
 
 def _rigid_body_derivative(
