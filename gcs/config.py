@@ -456,14 +456,11 @@ class Zenoh(_S):
     security: ZenohSecurity
 
     def __post_init__(self) -> None:
-        if self.hub == "router":
-            if not self.connect:
-                raise ValueError("`connect`: hub = \"router\" needs the router's endpoint")
-            if self.security.mode == "per_run":
-                # The router checks credentials it was started with; a run's fresh ones
-                # would be refused. tandem router writes both (docs/security.md).
-                raise ValueError("`hub`: \"router\" with security per_run: start `tandem router --config F`, "
-                                 "which writes the credentials and the config its clients use")
+        # hub = "router" with security per_run: `tandem router --config F` writes the
+        # credentials and the config its clients use (tandem run refuses to make its own:
+        # the router would not know them).
+        if self.hub == "router" and not self.connect:
+            raise ValueError("`connect`: hub = \"router\" needs the router's endpoint")
 
 
 class Mavlink(_S):

@@ -37,7 +37,7 @@ import pathlib
 import secrets
 from typing import Any
 
-from gcs.config import Config, config_from_dict, config_to_dict
+from gcs.config import Config, ConfigError, config_from_dict, config_to_dict
 
 ROLES = ("gcs", "ugv", "mocap", "uav", "viewer", "supervisor")
 ROUTER = "router"
@@ -172,6 +172,10 @@ def provision_run_credentials(cfg: Config, out_dir: str | pathlib.Path, *, hub: 
     ``cfg`` itself, unchanged (a lab's own files, or no security)."""
     if cfg.zenoh.security.mode != "per_run":
         return cfg
+    if cfg.zenoh.hub == ROUTER and hub != ROUTER:
+        raise ConfigError("<config>", "zenoh.security.mode",
+                          "per_run with hub = \"router\": the router checks the credentials it was started with; "
+                          "start `tandem router --config F` and give every process the config it writes")
     zdir = pathlib.Path(out_dir).resolve() / "zenoh"
     zdir.mkdir(parents=True, exist_ok=True)
     os.chmod(zdir, 0o700)

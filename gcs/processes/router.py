@@ -34,22 +34,22 @@ def _connect_endpoint(listen: str) -> str:
 
 
 def client_config(cfg: Config, listen: list[str], out_dir: pathlib.Path) -> Config:
-    """The config of this router's clients: every process a client of ``listen``, with
-    the router's credentials (fresh ones written into ``out_dir/zenoh`` for per_run)."""
+    """The config of this router's clients: every process a client of the router, with
+    its credentials (fresh ones written into ``out_dir/zenoh`` for per_run). A config
+    that already names the router (``hub = "router"``) keeps its ``connect`` (the
+    router's address as the other hosts reach it); else the clients connect to
+    ``listen``."""
     from gcs.adapters.zenoh_security import ROUTER, provision_run_credentials
 
     d = config_to_dict(cfg)
     z = d["zenoh"]
-    z["connect"] = [_connect_endpoint(e) for e in listen]
+    if cfg.zenoh.hub != ROUTER:
+        z["connect"] = [_connect_endpoint(e) for e in listen]
     z["gcs_listen"] = list(listen)
     z["node_listen"] = []
-    if z["security"]["mode"] == "per_run":
-        # Validated only after the credentials exist (hub router + per_run is refused).
-        z["hub"] = "gcs"
-        return provision_run_credentials(config_from_dict(d, source="<router config>"), out_dir, hub=ROUTER)
     z["hub"] = ROUTER
     z["mode"] = "client"
-    return config_from_dict(d, source="<router config>")
+    return provision_run_credentials(config_from_dict(d, source="<router config>"), out_dir, hub=ROUTER)
 
 
 def serve(cfg: Config, *, listen: list[str], out_dir: pathlib.Path, stop: threading.Event,
