@@ -414,6 +414,8 @@ def _open_bus(cfg, probe: Probe):
         bus = Bus(zenoh_settings(cfg, role="viewer"), deployment=dep, node="check").__enter__()
     except (zenoh.ZError, RuntimeError) as exc:  # RuntimeError: our own password file is missing
         probe.zenoh_error = f"cannot join {', '.join(cfg.zenoh.connect)}: {str(exc).split(' at ')[0]}"
+        if cfg.zenoh.hub == "router" and cfg.zenoh.security.mode == "per_run":
+            probe.zenoh_error += " (use the config `tandem router` wrote: it names the router's credentials)"
         return None
     probe.zenoh_role = "node"
     return bus

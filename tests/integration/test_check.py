@@ -23,7 +23,8 @@ pytestmark = pytest.mark.timeout(240)
 def sim_config(tmp_path_factory):
     """`tandem sim` on free ports; yields the config it printed (with its credentials)."""
     d = tmp_path_factory.mktemp("check")
-    _, path = write_config_in(d)
+    # Signed MAVLink, as a lab should fly: the check's link signs and must see signed frames.
+    _, path = write_config_in(d, {"mavlink": {"signing_key_hex": "5a" * 32}})
     out = d / "sim"
     p = tandem("sim", "--config", str(path), "--out", str(out))
     lines: queue.Queue = queue.Queue()
@@ -75,6 +76,7 @@ def test_check_against_tandem_sim_all_pass(sim_config):
     assert by["uav1 heartbeat"].startswith("px4, sysid 1,") and "disarmed" in by["uav1 heartbeat"]
     assert "COM_OF_LOSS_T" in by["uav1 failsafe"] and "COM_OBL_RC_ACT" in by["uav1 failsafe"]
     assert "offset" in by["uav1 clock"] and "ms" in by["uav1 clock"]
+    assert by["uav1 signing"].startswith("on: ") and ", 0 rejected" in by["uav1 signing"]
     # One host, one monotonic clock: the simulated autopilot's TIMESYNC offset is ~0.
     offset_ms = float(by["uav1 clock"].split("offset ")[1].split(" ms")[0])
     assert abs(offset_ms) < 5.0
