@@ -152,6 +152,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return run(args)
 
 
+def cmd_mocap_bridge(args: argparse.Namespace) -> int:
+    from gcs.processes.mocap_bridge import cmd_mocap_bridge as run
+    from gcs.processes.runtime import install_stop_signals
+
+    return run(load_config(args.config), duration_s=args.duration, stop=install_stop_signals())
+
+
 def cmd_check(args: argparse.Namespace) -> int:
     from gcs.processes.check import cmd_check as run
 
@@ -210,6 +217,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_config(p)
     p.add_argument("--out", type=pathlib.Path, default=None, help="folder for the vehicles' logs")
     p.set_defaults(func=cmd_sim)
+
+    p = sub.add_parser("mocap-bridge", help="read the [mocap.source] mocap system (libmotioncapture) and publish its "
+                                            "poses on Zenoh, with a status once a second (docs/mocap.md)")
+    _add_config(p)
+    p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
+    p.set_defaults(func=cmd_mocap_bridge)
 
     p = sub.add_parser("check", help="preflight: Zenoh, mocap bodies, each UAV's link and settings, the UGV; "
                                      "exit 0 only when nothing would stop a run (never arms or moves anything)")

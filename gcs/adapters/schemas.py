@@ -12,7 +12,7 @@ a host); positions are ENU metres and quaternions ``(w, x, y, z)``.
 
 from __future__ import annotations
 
-from typing import Annotated, ClassVar
+from typing import Annotated, ClassVar, Literal
 
 import msgspec
 
@@ -109,7 +109,37 @@ class GcsStatus(_Msg):
     cycle_p99_us: Annotated[float, msgspec.Meta(ge=0.0, le=1.0e9)] = 0.0
 
 
-SCHEMAS: tuple[type[_Msg], ...] = (MocapPose, DriveCmd, UgvState, Truth, GcsStatus)
+Hz = Annotated[float, msgspec.Meta(ge=0.0, le=1.0e6)]
+Text = Annotated[str, msgspec.Meta(max_length=1024)]
+
+
+class MocapBridgeStatus(_Msg):
+    """``tandem mocap-bridge``'s health, once a second: ``tandem/<dep>/mocap/bridge/status``
+    (docs/mocap.md). Bodies are named by vehicle; rates count frames over the last second."""
+
+    t_ns: NonNegInt
+    seq: NonNegInt
+    system: Label
+    """The ``motioncapture.connect`` type (optitrack, vicon, mock, ...)."""
+    hostname: Text
+    state: Literal["connecting", "connected", "stalled", "error"]
+    """connecting: waiting for the server; connected: frames arrive; stalled: connected,
+    no frame for a second; error: the bridge is giving up (``error`` says why) and exits."""
+    error: Text = ""
+    frames: NonNegInt = 0
+    """Frames received since the connection."""
+    rate_hz: Hz = 0.0
+    body_rate_hz: dict[Label, Hz] = {}
+    """Per vehicle: frames in which its rigid body was tracked."""
+    body_age_s: dict[Label, Annotated[float, msgspec.Meta(ge=0.0, le=1.0e9)]] = {}
+    """Per vehicle seen at least once: now minus its newest pose's exposure time."""
+    missing: list[Label] = []
+    """Vehicles whose rigid body was not tracked in the last second."""
+    warnings: list[Text] = []
+    """Rate out of band, bodies missing: what the bridge is warning about now."""
+
+
+SCHEMAS: tuple[type[_Msg], ...] = (MocapPose, DriveCmd, UgvState, Truth, GcsStatus, MocapBridgeStatus)
 BY_ENCODING: dict[str, type[_Msg]] = {t.encoding(): t for t in SCHEMAS}
 
 _ENCODER = msgspec.json.Encoder()
@@ -135,6 +165,9 @@ class Keys:
 
     def mocap_pose(self, body: str) -> str:
         return f"{self.root}/mocap/{body}/pose"
+
+    def mocap_bridge_status(self) -> str:
+        return f"{self.root}/mocap/bridge/status"
 
     def drive(self, ugv: str) -> str:
         return f"{self.root}/{ugv}/cmd/drive"

@@ -38,6 +38,7 @@ from gcs.adapters.schemas import GcsStatus, MocapPose
 from gcs.adapters.links.ugv import make_ugv_link
 from gcs.adapters.zenoh_links import ZenohTruth
 from gcs.processes.driver import PoseSample, StationDriver
+from gcs.processes.mocap_bridge import mocap_bridge_for
 from gcs.core.station import Station, StationOutput
 from gcs.adapters.trace import Trace
 from gcs.adapters.links.mavlink.signing import signing_key_from_config
@@ -170,7 +171,10 @@ class Gcs:
         driver: StationDriver | None = None
         run_logs: list = []  # run.mcap (gcs.adapters.mcap_log), closed in the finally
         try:
-            with Bus(zenoh_settings(cfg, role="gcs"), deployment=cfg.deployment.name, node="gcs") as bus:
+            # With [mocap.source] backend = "motioncapture": tandem mocap-bridge as a
+            # restarted child, inside the session it publishes to (stopped before it closes).
+            with Bus(zenoh_settings(cfg, role="gcs"), deployment=cfg.deployment.name, node="gcs") as bus, \
+                    mocap_bridge_for(cfg, self.out_dir):
                 k = bus.keys
                 ugv = cfg.ugv.name
                 bodies = [ugv, *(f.name for f in cfg.team.followers)]

@@ -26,6 +26,9 @@ VALID = {
     Truth: dict(t_ns=1, seq=2, vehicle="ugv1", position_m=[0.0, 0.0, 0.0], quaternion_wxyz=[1.0, 0.0, 0.0, 0.0],
                 velocity_mps=[0.0, 0.0, 0.0], rates_radps=[0.0, 0.0, 0.0]),
     GcsStatus: dict(t_ns=1, seq=2, phase="cooperative", links={"uav1": "ok"}, errors=[], cycle_p99_us=12.5),
+    schemas.MocapBridgeStatus: dict(t_ns=1, seq=2, system="optitrack", hostname="10.0.0.2", state="connected", error="",
+                                    frames=240, rate_hz=120.0, body_rate_hz={"uav1": 119.0}, body_age_s={"uav1": 0.004},
+                                    missing=["ugv1"], warnings=["ugv1 not tracked"]),
 }
 
 schema_st = st.sampled_from(SCHEMAS)
