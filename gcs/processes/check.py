@@ -66,6 +66,9 @@ _PX4_OBL_ACTIONS = {0: "Position", 1: "Altitude", 2: "Manual", 3: "Return", 4: "
                     6: "Terminate", 7: "Disarm"}
 _PX4_OBL_UNSAFE = {2, 6, 7}
 _PX4_DLL_ACTIONS = {0: "Disabled", 1: "Hold", 2: "Return", 3: "Land", 5: "Terminate", 6: "Disarm"}
+# ArduCopter FS_GCS_ENABLE (ArduCopter/Parameters.cpp).
+_ARDUCOPTER_FS_GCS = {0: "Disabled", 1: "RTL", 2: "Continue mission in Auto", 3: "SmartRTL or RTL",
+                      4: "SmartRTL or Land", 5: "Land", 6: "DO_LAND_START or RTL", 7: "Brake or Land"}
 
 
 @dataclass(frozen=True)
@@ -342,7 +345,8 @@ def check_uav_failsafe(p: Probe, f) -> Item:
     fs, fs_t, guid_t = _param(p, f, "FS_GCS_ENABLE"), _param(p, f, "FS_GCS_TIMEOUT"), _param(p, f, "GUID_TIMEOUT")
     if fs is None:
         return Item(name, False, "FS_GCS_ENABLE unreadable")
-    parts = [f"GCS failsafe FS_GCS_ENABLE {int(fs)}" + (f" after {fs_t:g} s" if fs_t is not None else ""),
+    parts = ["GCS loss" + (f" after {fs_t:g} s (FS_GCS_TIMEOUT)" if fs_t is not None else "")
+             + f" -> {_ARDUCOPTER_FS_GCS.get(int(fs), fs)} (FS_GCS_ENABLE {int(fs)})",
              f"guided setpoint timeout GUID_TIMEOUT {guid_t:g} s" if guid_t is not None else "GUID_TIMEOUT absent"]
     ok = int(fs) != 0
     if not ok:
