@@ -203,6 +203,7 @@ class Gcs:
                         command_retries=cfg.mavlink.command_retries,
                         name=f.name,
                         tlog_path=self.out_dir / f"{f.name}.tlog",
+                        flavour=cfg.mavlink.flavour,
                     )
                     links[f.name] = link.__enter__()
                 run_logs = run_loggers(self.out_dir, cfg, planned=self.station.path, background=True)
@@ -306,6 +307,12 @@ class Gcs:
                     if t - self._stats_t >= 1.0:
                         # Percentiles are O(history): once a second, off the next wake-up's path.
                         self._stats_t = t
+                        # A wrong or duplicated sysid (the link's refusal): never fly it, stop.
+                        refused = next((r for lk in links.values() if (r := lk.refusal)), None)
+                        if refused is not None and t_shutdown is None:
+                            t_shutdown = t
+                            print(f"gcs: refused: {refused}", flush=True)
+                            mission.request_shutdown(t, f"refused: {refused}")
                         self._loop_stats = loop.stats()
                         if out.phase == Phase.PREFLIGHT and not waiting_said and t - self._t_start_s > 5.0:
                             waiting_said = True

@@ -38,7 +38,7 @@ class ParamSpec:
 
     @property
     def is_int(self) -> bool:
-        return self.param_type == MAV_PARAM_TYPE_INT32
+        return self.param_type != MAV_PARAM_TYPE_REAL32
 
 
 def _f(name: str, default: float, lo: float, hi: float, unit: str, description: str) -> ParamSpec:
@@ -119,10 +119,19 @@ class Params:
     ``defaults`` replaces table defaults (the node gives MAV_SYS_ID its follower's
     sysid and MPC_THR_HOVER the airframe's hover thrust); ``overrides`` are the
     config's ``[sim.uav].params`` and win over both.
+
+    The class attributes are the flavour's table and wire rules (PX4 here;
+    :class:`~vehicles_sim.autopilot.ardupilot_params.ArduPilotParams` is ArduPilot's):
+    the MAVLink node reads ``specs`` / ``wire_value`` / ``value_from_set`` rather than
+    this module's functions, so one parameter protocol serves both flavours.
     """
 
+    flavour = "px4"
+    specs: tuple[ParamSpec, ...] = SPECS
+    by_name: Mapping[str, ParamSpec] = BY_NAME
+
     def __init__(self, *, defaults: Mapping[str, float] | None = None, overrides: Mapping[str, float] | None = None) -> None:
-        self._values: dict[str, float] = {s.name: s.default for s in SPECS}
+        self._values: dict[str, float] = {s.name: s.default for s in self.specs}
         self.changes = 0
         """Sets that changed a value since construction."""
         for src in (defaults or {}), (overrides or {}):
@@ -136,27 +145,40 @@ class Params:
         return self._values[name]
 
     def __len__(self) -> int:
-        return len(SPECS)
+        return len(self.specs)
 
     def __iter__(self) -> Iterator[tuple[int, ParamSpec, float]]:
-        for i, s in enumerate(SPECS):
+        for i, s in enumerate(self.specs):
             yield i, s, self._values[s.name]
 
-    @staticmethod
-    def index(name: str) -> int:
-        for i, s in enumerate(SPECS):
+    @classmethod
+    def index(cls, name: str) -> int:
+        for i, s in enumerate(cls.specs):
             if s.name == name:
                 return i
         return -1
 
+    @classmethod
+    def spec(cls, name: str) -> ParamSpec | None:
+        return cls.by_name.get(name)
+
     @staticmethod
-    def spec(name: str) -> ParamSpec | None:
-        return BY_NAME.get(name)
+    def wire_value(spec: ParamSpec, value: float) -> float:
+        """PARAM_VALUE's ``param_value`` of a value (PX4: integers byte-wise)."""
+        return encode_wire(spec, value)
+
+    @staticmethod
+    def value_from_set(spec: ParamSpec, param_type: int, wire: float) -> float | None:
+        """The value a PARAM_SET of ``param_type`` carries for ``spec``, or None when PX4
+        refuses it (an integer sent as a float or the other way round)."""
+        if (param_type == MAV_PARAM_TYPE_INT32) != (spec.param_type == MAV_PARAM_TYPE_INT32):
+            return None
+        return decode_wire(param_type, wire)
 
     def set(self, name: str, value: float) -> tuple[bool, str]:
         """Set a value, clipped to the parameter's range (ints rounded); returns
         (accepted, reason). Unknown names and non-finite values are refused."""
-        spec = BY_NAME.get(name)
+        spec = self.by_name.get(name)
         if spec is None:
             return False, "unknown parameter"
         try:

@@ -28,6 +28,12 @@ loss). What it takes (PX4's behaviour unless noted):
   vision VISION_POSITION_ESTIMATE, ODOMETRY (MAV_FRAME_LOCAL_NED or LOCAL_FRD; pose only)
   and ATT_POS_MOCAP: all decoded by the shared
   :mod:`~gcs.adapters.links.mavlink.codec`, which refuses NaN in a field in use.
+- ArduPilot flavour (the follower's ``autopilot = "ardupilot"``): DO_SET_MODE and SET_MODE
+  carry ArduCopter mode numbers (GUIDED 4, LAND 9, BRAKE 17, GUIDED_NOGPS 20...);
+  NAV_RETURN_TO_LAUNCH is RTL; parameters are ArduCopter's
+  (:mod:`vehicles_sim.autopilot.ardupilot_params`, values cast to float, a PARAM_SET of
+  any type taken and cast); SET_GPS_GLOBAL_ORIGIN sets the EKF origin (answered with
+  GPS_GLOBAL_ORIGIN to every link); the heartbeat of SYSID_MYGCS feeds the GCS failsafe.
 """
 
 from __future__ import annotations
@@ -43,9 +49,9 @@ from vehicles_sim.nodes.mavlink_server import Peer, mavlink2  # noqa: I001
 
 from gcs.adapters.links.mavlink import codec
 from gcs.adapters.links.flavours import px4_main_sub
+from vehicles_sim.autopilot import commander as ap_commander
 from vehicles_sim.autopilot import types as ap_mod
 from vehicles_sim.autopilot.commander import AttitudeSetpoint, PositionSetpoint, Result
-from vehicles_sim.autopilot.px4_params import MAV_PARAM_TYPE_INT32, SPECS, Params, decode_wire, encode_wire
 from vehicles_sim.nodes import uav_telemetry as telemetry
 
 if TYPE_CHECKING:
@@ -180,7 +186,15 @@ def _do_set_mode(node: UavNode, peer: Peer, now: float, p: tuple, frame) -> int:
         return Result.DENIED
     if not int(p[0]) & m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
         return Result.DENIED
+    if node.ap.flavour == "ardupilot":
+        return node.ap.set_ardupilot_mode(now, int(p[1]))  # param2: the ArduCopter mode number
     return node.ap.set_mode(now, int(p[1]), int(p[2]))
+
+
+def _return_to_launch(node: UavNode, peer: Peer, now: float, p: tuple, frame) -> int:
+    if node.ap.flavour == "ardupilot":
+        return node.ap.set_ardupilot_mode(now, ap_commander.AP_RTL)
+    return node.ap.set_mode(now, ap_mod.MAIN_AUTO, ap_mod.SUB_RTL)
 
 
 def takeoff_height(node: UavNode, alt: float, frame) -> float | None:
@@ -245,8 +259,7 @@ COMMANDS: dict[int, Command] = {
     m2.MAV_CMD_DO_SET_MODE: _do_set_mode,
     m2.MAV_CMD_NAV_TAKEOFF: _takeoff,
     m2.MAV_CMD_NAV_LAND: lambda node, peer, now, p, frame: node.ap.land(now),
-    m2.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda node, peer, now, p, frame: node.ap.set_mode(
-        now, ap_mod.MAIN_AUTO, ap_mod.SUB_RTL),
+    m2.MAV_CMD_NAV_RETURN_TO_LAUNCH: _return_to_launch,
     m2.MAV_CMD_REQUEST_MESSAGE: lambda node, peer, now, p, frame: _send_requested(
         node, peer, _int_param(p[0]), now),
     m2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: lambda node, peer, now, p, frame: _send_requested(
@@ -264,17 +277,21 @@ def on_set_mode(node: UavNode, peer: Peer, msg, now: float) -> None:
         node.counters["not_for_us"] += 1
         return
     if msg.base_mode & m2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-        node.ap.set_mode(now, *px4_main_sub(msg.custom_mode))
+        if node.ap.flavour == "ardupilot":
+            node.ap.set_ardupilot_mode(now, msg.custom_mode)
+        else:
+            node.ap.set_mode(now, *px4_main_sub(msg.custom_mode))
 
 
 # --- parameters ------------------------------------------------------------------------
 
 
 def _param_value(node: UavNode, index: int):
-    spec = SPECS[index]
-    value = node.params[spec.name]
+    params = node.params
+    spec = params.specs[index]
+    value = params[spec.name]
     return node.server.encoder.param_value_encode(
-        spec.name.encode("ascii"), encode_wire(spec, value), spec.param_type, len(SPECS), index
+        spec.name.encode("ascii"), params.wire_value(spec, value), spec.param_type, len(params.specs), index
     )
 
 
@@ -288,14 +305,14 @@ def on_param_request_list(node: UavNode, peer: Peer, msg, now: float) -> None:
     if _addressed(node, msg):
         # Queued, drained a few per tick: a burst of a few hundred frames would overflow
         # the client's socket.
-        peer.outbox.extend(_param_value(node, i) for i in range(len(SPECS)))
+        peer.outbox.extend(_param_value(node, i) for i in range(len(node.params.specs)))
 
 
 def on_param_request_read(node: UavNode, peer: Peer, msg, now: float) -> None:
     if not _addressed(node, msg):
         return
-    index = msg.param_index if msg.param_index >= 0 else Params.index(_param_name(msg.param_id))
-    if 0 <= index < len(SPECS):
+    index = msg.param_index if msg.param_index >= 0 else node.params.index(_param_name(msg.param_id))
+    if 0 <= index < len(node.params.specs):
         node.server.send(_param_value(node, index), peer)
     # Unknown: nothing, as PX4 (newer PX4 would send PARAM_ERROR).
 
@@ -304,13 +321,14 @@ def on_param_set(node: UavNode, peer: Peer, msg, now: float) -> None:
     if not _addressed(node, msg):
         return
     name = _param_name(msg.param_id)
-    index = Params.index(name)
+    params = node.params
+    index = params.index(name)
     if index < 0:
-        return  # unknown parameter: ignored, as PX4
-    spec = SPECS[index]
-    want_int = spec.param_type == MAV_PARAM_TYPE_INT32
-    if (msg.param_type == MAV_PARAM_TYPE_INT32) == want_int:
-        node.params.set(name, decode_wire(msg.param_type, msg.param_value))
+        return  # unknown parameter: ignored, as PX4 and ArduPilot
+    spec = params.specs[index]
+    value = params.value_from_set(spec, msg.param_type, msg.param_value)
+    if value is not None:
+        params.set(name, value)
         # Every link hears the new value, so each ground station stays in sync.
         node.server.send(_param_value(node, index))
     else:
@@ -456,6 +474,23 @@ def _ignore(node: UavNode, peer: Peer, msg, now: float) -> None:
     pass
 
 
+def on_heartbeat(node: UavNode, peer: Peer, msg, now: float) -> None:
+    # ArduPilot's GCS failsafe watches the heartbeat of its GCS (SYSID_MYGCS) only: a
+    # companion's or the mocap's frames (their own sysid) do not keep it quiet.
+    if node.ap.flavour == "ardupilot" and msg.get_srcSystem() == int(node.params["SYSID_MYGCS"]):
+        node.ap.gcs_heartbeat(now)
+
+
+def on_set_gps_global_origin(node: UavNode, peer: Peer, msg, now: float) -> None:
+    if node.ap.flavour != "ardupilot" or msg.target_system not in (0, node.sysid):
+        node.counters["not_for_us"] += 1
+        return
+    node.ap.set_ekf_origin(now, msg.latitude, msg.longitude, msg.altitude)
+    reply = telemetry.gps_global_origin(node, now)
+    if reply is not None:
+        node.server.send(reply)  # every link learns the origin (ArduPilot announces it)
+
+
 HANDLERS: dict[str, Handler] = {
     "COMMAND_LONG": on_command_long,
     "COMMAND_INT": on_command_int,
@@ -476,8 +511,9 @@ HANDLERS: dict[str, Handler] = {
     "VISION_POSITION_ESTIMATE": _vision(codec.decode_vision_position_estimate),
     "ODOMETRY": _vision(codec.decode_odometry),
     "ATT_POS_MOCAP": _vision(codec.decode_att_pos_mocap),
+    "SET_GPS_GLOBAL_ORIGIN": on_set_gps_global_origin,
+    "HEARTBEAT": on_heartbeat,
     # Heard and deliberately not acted on (a GCS's own status, acks, legacy stream requests).
-    "HEARTBEAT": _ignore,
     "SYSTEM_TIME": _ignore,
     "COMMAND_ACK": _ignore,
     "MISSION_ACK": _ignore,

@@ -1,5 +1,6 @@
 """``python -m vehicles_sim uav --config F --name uav1``: a simulated PX4-flavoured
-quadrotor autopilot as a process, for tandem's GCS and for standard ground stations
+(or, with the follower's ``autopilot = "ardupilot"``, ArduCopter-flavoured) quadrotor
+autopilot as a process, for tandem's GCS and for standard ground stations
 (QGroundControl, MAVProxy, MAVSDK).
 
 One thread, one fixed-rate loop on ``time.monotonic()``:
@@ -53,7 +54,9 @@ from gcs.config import Config, Follower
 from gcs.processes.runtime import install_stop_signals, load_config_or_exit, ready
 from gcs.adapters.schemas import Truth
 from vehicles_sim.uav import SimUav, autopilot_params
-from vehicles_sim.autopilot.px4_params import ParamError
+from vehicles_sim.autopilot.ardupilot_params import ArduPilotParams
+from vehicles_sim.autopilot.px4_params import ParamError, Params
+from vehicles_sim.params import quadrotor_params
 from vehicles_sim.nodes import uav_commands, uav_telemetry
 from vehicles_sim.nodes.uav_commands import RetryCache
 from vehicles_sim.nodes.uav_telemetry import HEARTBEAT_PERIOD_S, ORIGIN_ALT_M, ORIGIN_LAT_DEG, ORIGIN_LON_DEG, STREAMS
@@ -88,6 +91,18 @@ def mavlink_bind_address(url: str) -> tuple[str, int]:
     return host, int(port)
 
 
+def flavour_params(cfg: Config, f: Follower) -> Params:
+    """The autopilot's parameters in the follower's flavour: PX4's table with ``[sim.uav]
+    params``, or ArduCopter's with ``ardupilot_params`` (this vehicle's sysid and the
+    airframe's hover thrust as defaults in both). Raises ParamError naming a bad one."""
+    if f.autopilot == "px4":
+        return autopilot_params(cfg, f)
+    hover = round(quadrotor_params(cfg.uav.airframe).hover_thrust_fraction, 4)
+    return ArduPilotParams(
+        defaults={"SYSID_THISMAV": f.sysid, "MOT_THST_HOVER": hover}, overrides=cfg.sim.uav.ardupilot_params
+    )
+
+
 class UavNode:
     """The process's wiring: model, autopilot, MAVLink endpoint, Zenoh publisher."""
 
@@ -107,12 +122,14 @@ class UavNode:
         self.default_intervals_s = intervals
         self.key = signing_key_from_config(cfg.mavlink)
 
+        self.flavour = f.autopilot
         try:
-            params = autopilot_params(cfg, f)
+            params = flavour_params(cfg, f)
         except ParamError as exc:
-            raise NodeError(f"sim.uav.params: {exc}") from None
+            key = "params" if f.autopilot == "px4" else "ardupilot_params"
+            raise NodeError(f"sim.uav.{key}: {exc}") from None
         self.params = params
-        self.mav_type = int(self.params["MAV_TYPE"])  # PX4: applies at start
+        self.mav_type = int(self.params["MAV_TYPE"])  # PX4 and ArduPilot: applies at start
         now = time.monotonic()
         self.boot_s = now
         self.sim = SimUav(cfg, name, t0_s=now, params=params)
@@ -161,7 +178,8 @@ class UavNode:
             self.server = server
             truth_pub = bus.publisher(bus.keys.truth(self.name), Truth)
             host, port = server.address
-            ready(f"uav {self.name} sysid {self.sysid} mavlink udp:{host}:{port}")
+            ready(f"uav {self.name} sysid {self.sysid} mavlink udp:{host}:{port}"
+                  + ("" if self.flavour == "px4" else f" autopilot {self.flavour}"))
             self._loop(server, truth_pub, stop, duration_s)
         self._print_stats()
         return 0

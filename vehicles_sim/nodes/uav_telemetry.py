@@ -9,7 +9,9 @@ node's ENU/FLU state becomes NED/FRD fields (through :mod:`gcs.core.frames`, and
 shared :mod:`~gcs.adapters.links.mavlink.codec` for the two setpoint reports).
 
 - HEARTBEAT 1 Hz (MAV_TYPE from the MAV_TYPE parameter, MAV_AUTOPILOT_PX4, PX4 custom
-  modes).
+  modes; in ArduPilot flavour MAV_AUTOPILOT_ARDUPILOTMEGA and ArduCopter mode numbers).
+- GPS_GLOBAL_ORIGIN (ArduPilot flavour, :func:`gps_global_origin`): to every link as the
+  answer to SET_GPS_GLOBAL_ORIGIN.
 - :data:`STREAMS`, per link at ``[sim.uav].telemetry_hz`` (SET_MESSAGE_INTERVAL per
   link): SYS_STATUS, SYSTEM_TIME, ATTITUDE, ATTITUDE_QUATERNION, LOCAL_POSITION_NED,
   GLOBAL_POSITION_INT, VFR_HUD, ATTITUDE_TARGET, POSITION_TARGET_LOCAL_NED,
@@ -51,6 +53,8 @@ _EARTH_RADIUS_M = 6_371_000.0
 
 FLIGHT_SW_VERSION = (1 << 24) | (15 << 16) | (0 << 8) | 255
 """Reported as PX4 v1.15.0 'official' (major, minor, patch, FIRMWARE_VERSION_TYPE)."""
+ARDUPILOT_FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | 255
+"""ArduPilot flavour: reported as ArduCopter 4.5.7 'official'."""
 CAPABILITIES = (
     m2.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
     | m2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
@@ -60,6 +64,10 @@ CAPABILITIES = (
     | m2.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
     | m2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
     | m2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+)
+# ArduPilot casts parameter values to float (C_CAST) rather than copying their bytes.
+ARDUPILOT_CAPABILITIES = (CAPABILITIES & ~m2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE) | (
+    m2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
 )
 _UID_BASE = int.from_bytes(b"TANDEM\x00\x00", "big")
 
@@ -127,6 +135,10 @@ def statustext_bytes(s: str) -> bytes:
 
 def heartbeat(node: UavNode, now_s: float | None = None):
     ap = node.ap
+    if ap.flavour == "ardupilot":
+        return node.server.encoder.heartbeat_encode(
+            node.mav_type, m2.MAV_AUTOPILOT_ARDUPILOTMEGA, ap.base_mode, ap.ardupilot_mode, ap.system_status
+        )
     main, sub = ap.custom_mode
     return node.server.encoder.heartbeat_encode(
         node.mav_type, m2.MAV_AUTOPILOT_PX4, ap.base_mode, px4_custom_mode(main, sub), ap.system_status
@@ -282,11 +294,21 @@ def _extended_sys_state(node: UavNode, now: float):
     return node.server.encoder.extended_sys_state_encode(m2.MAV_VTOL_STATE_MC, int(node.ap.landed_state))
 
 
+def gps_global_origin(node: UavNode, now: float):
+    """GPS_GLOBAL_ORIGIN: the EKF origin, once set (ArduPilot flavour)."""
+    origin = node.ap.ekf_origin
+    if origin is None:
+        return None
+    return node.server.encoder.gps_global_origin_encode(*origin, int(time.time() * 1e6))
+
+
 def _autopilot_version(node: UavNode, now: float):
     uid = _UID_BASE | node.sysid
     custom = list(b"tandem\x00\x00")
+    ardupilot = node.ap.flavour == "ardupilot"
     return node.server.encoder.autopilot_version_encode(
-        CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, custom, [0] * 8, [0] * 8, 0, 0, uid,
+        ARDUPILOT_CAPABILITIES if ardupilot else CAPABILITIES,
+        ARDUPILOT_FLIGHT_SW_VERSION if ardupilot else FLIGHT_SW_VERSION, 0, 0, 0, custom, [0] * 8, [0] * 8, 0, 0, uid,
         list(uid.to_bytes(8, "big")) + [0] * 10,
     )
 

@@ -135,6 +135,17 @@ def ardupilot_modes(vehicle_type: int) -> dict[int, str]:
 
 # --- either ----------------------------------------------------------------------------
 
+FLAVOUR_AUTOPILOT: dict[str, int] = {
+    "px4": mavlink2.MAV_AUTOPILOT_PX4,
+    "ardupilot": mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
+}
+"""A forced flavour (``[mavlink] flavour``) -> the HEARTBEAT.autopilot it stands for."""
+
+EKF_ORIGIN = (47.397742, 8.545594, 488.0)
+"""(latitude deg, longitude deg, altitude m AMSL) the GCS gives an ArduPilot as its EKF
+origin (SET_GPS_GLOBAL_ORIGIN), the geodetic point of the lab's local frame: PX4 SITL's
+default home, which the simulated vehicles also use."""
+
 
 def autopilot_flavour(autopilot: int) -> str:
     """'px4', 'ardupilot' or 'other' from HEARTBEAT.autopilot (MAV_AUTOPILOT)."""

@@ -17,6 +17,17 @@ Rules kept here:
   ``setpoints_rejected``).
 - Callers never wait on the network: setpoints build and send one datagram; commands
   return a :class:`CommandHandle` to poll.
+- The flavour (PX4 or ArduPilot) comes from the heartbeat's autopilot field, or is
+  forced by ``flavour``; a heartbeat naming the other known flavour is refused.
+- ArduPilot: once its heartbeat is heard the link sets the EKF origin
+  (SET_GPS_GLOBAL_ORIGIN, resent each second until GPS_GLOBAL_ORIGIN answers; also
+  sent before the first vision pose) and GUID_OPTIONS bit 3, so that
+  SET_ATTITUDE_TARGET's thrust is thrust, not ArduCopter's default climb-rate demand:
+  attitude targets are held back (counted as rejected) until the autopilot confirmed
+  the bit. Landing is LAND mode (custom mode 9).
+- Refusals (:attr:`MavlinkLink.refusal`, :class:`.status.SysidGuard`): a link on which
+  only another sysid's autopilot answers, or on which two vehicles answer with the
+  configured sysid, is refused in one line: it never reports connected.
 
 Vehicle time stamps (``time_boot_ms``) that the GCS sends count from the link's
 construction on ``time.monotonic_ns()``; vision time stamps are the caller's mocap
@@ -41,6 +52,8 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from gcs.adapters.links.mavlink import codec
 from gcs.adapters.links.mavlink.commands import CommandHandle, Commands, failed
 from gcs.adapters.links.flavours import (
+    EKF_ORIGIN,
+    FLAVOUR_AUTOPILOT,
     autopilot_flavour,
     decode_mode,
     mode_accepts_setpoints,
@@ -51,6 +64,7 @@ from gcs.adapters.links.mavlink.status import (
     LinkCounters,
     LinkStatus,
     SeqStats,
+    SysidGuard,
     landed,
     telemetry,
 )
@@ -65,6 +79,10 @@ if TYPE_CHECKING:
 log = logging.getLogger("tandem.mavlink")
 
 _HEARTBEAT_PERIOD_NS = 1_000_000_000
+_SETUP_PERIOD_NS = 1_000_000_000
+"""ArduPilot setup (EKF origin, GUID_OPTIONS): how often an unanswered step is retried."""
+GUID_OPTIONS_THRUST_AS_THRUST = 1 << 3
+"""ArduCopter GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET's thrust is thrust (not a climb rate)."""
 
 
 class MavlinkLink:
@@ -90,7 +108,11 @@ class MavlinkLink:
         command_retries: int = 3,
         name: str = "",
         tlog_path: str | os.PathLike | None = None,
+        flavour: str = "auto",
+        ekf_origin: tuple[float, float, float] = EKF_ORIGIN,
     ) -> None:
+        if flavour not in ("auto", *FLAVOUR_AUTOPILOT):
+            raise ValueError(f"flavour {flavour!r}: expected auto, px4 or ardupilot")
         if not 1 <= target_system <= 255:
             raise ValueError(f"target_system {target_system} outside 1..255")
         if signing_key is not None and len(signing_key) != 32:
@@ -108,6 +130,10 @@ class MavlinkLink:
         self.command_retries = command_retries
         self.signed = signing_key is not None
         """Every outgoing frame is signed and incoming ones must be."""
+        self.flavour = flavour
+        """'auto' (from the heartbeat), 'px4' or 'ardupilot' (forced)."""
+        self.ekf_origin = ekf_origin
+        """(latitude deg, longitude deg, altitude m AMSL) sent as an ArduPilot's EKF origin."""
         self._t0_ns = time.monotonic_ns()
         self._log = RateLimitedLog()
         self._transport = Transport(  # parses the URL: a bad one raises ValueError here
@@ -150,6 +176,19 @@ class MavlinkLink:
         self._n_setpoints = 0
         self._n_rejected = 0
         self._n_commands = 0
+        self._guard = SysidGuard(target_system)
+        self._refusal: str | None = None
+        self._refusal_said = False
+        self._flavour_conflict: str | None = None
+        # ArduPilot setup: EKF origin and GUID_OPTIONS bit 3 (reader thread only).
+        self._origin_sent = False
+        self.origin_confirmed = False
+        """An ArduPilot answered our SET_GPS_GLOBAL_ORIGIN with GPS_GLOBAL_ORIGIN."""
+        self.thrust_is_thrust = False
+        """An ArduPilot confirmed GUID_OPTIONS bit 3 (SET_ATTITUDE_TARGET thrust is thrust)."""
+        self._next_origin_ns = 0
+        self._guid_handle: CommandHandle | None = None
+        self._next_guid_ns = 0
 
         self.last_setpoint_ns = 0
         """monotonic_ns right after the newest setpoint left (for latency benchmarks)."""
@@ -173,6 +212,7 @@ class MavlinkLink:
             command_timeout_s=mavlink_cfg.command_timeout_s,
             command_retries=mavlink_cfg.command_retries,
             name=follower.name,
+            flavour=mavlink_cfg.flavour,
         )
 
     # --- lifetime ----------------------------------------------------------------------
@@ -220,6 +260,9 @@ class MavlinkLink:
             self._next_hb_ns = max(self._next_hb_ns + _HEARTBEAT_PERIOD_NS, now + _HEARTBEAT_PERIOD_NS // 2)
         deadline = self.commands.service(now)
         self._check_connection()
+        self._check_refusal()
+        if self._is_ardupilot():
+            deadline = min(deadline, self._ardupilot_setup(now))
         return min(deadline, self._next_hb_ns)
 
     def _on_truncated(self) -> None:
@@ -250,9 +293,13 @@ class MavlinkLink:
             src, comp, seq = m.get_srcSystem(), m.get_srcComponent(), m.get_seq()
         if src != self.target_system:
             self._n_other_system += 1
+            if mtype == "HEARTBEAT" and m.autopilot != mavlink2.MAV_AUTOPILOT_INVALID:
+                self._guard.foreign_heartbeat(src)
             return
         with self._lock:
             self._seq.add(comp, seq, now)
+        if comp == self.target_component:
+            self._guard.target_frame(seq)
         if unknown:
             self._n_unknown += 1
             return
@@ -261,10 +308,14 @@ class MavlinkLink:
         if mtype == "HEARTBEAT":
             if m.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
                 return  # a GCS or companion-computer heartbeat, not the autopilot's
+            autopilot = self._effective_autopilot(m.autopilot)
+            if autopilot is None:
+                return  # refused: the heartbeat names the other flavour
+            self._guard.target_heartbeat()
             with self._lock:
                 self._latest[mtype] = (m, now)
                 self._hb_ns = now
-                self._autopilot = m.autopilot
+                self._autopilot = autopilot
                 self._vehicle_type = m.type
                 self._base_mode = m.base_mode
                 self._custom_mode = m.custom_mode
@@ -276,6 +327,10 @@ class MavlinkLink:
             self.commands.on_param_value(m)
         elif mtype == "STATUSTEXT":
             log.info("link %s: autopilot says: %s", self.name, m.text)
+        elif mtype == "GPS_GLOBAL_ORIGIN" and self._origin_sent and not self.origin_confirmed:
+            self.origin_confirmed = True
+            log.info("link %s: EKF origin set (%.7f, %.7f, %.1f m)", self.name,
+                     m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3)
         with self._lock:
             self._latest[mtype] = (m, now)
 
@@ -287,6 +342,74 @@ class MavlinkLink:
                 log.info("link %s: heartbeat from sysid %d (%s)", self.name, self.target_system, autopilot_flavour(self._autopilot))
             else:
                 log.warning("link %s: no heartbeat for %.1f s: link lost", self.name, self.heartbeat_timeout_s)
+
+    def _effective_autopilot(self, autopilot: int) -> int | None:
+        """The MAV_AUTOPILOT the link drives: the heartbeat's, or the forced flavour's;
+        None (and a refusal) when a forced flavour meets a heartbeat of the other one."""
+        if self.flavour == "auto":
+            return autopilot
+        forced = FLAVOUR_AUTOPILOT[self.flavour]
+        said = autopilot_flavour(autopilot)
+        if said in FLAVOUR_AUTOPILOT and said != self.flavour:
+            self._flavour_conflict = (
+                f"{self.name}: the autopilot at {self.url} says it is {said}, but mavlink.flavour is "
+                f"{self.flavour!r}: refusing it (set flavour = \"auto\" or \"{said}\")"
+            )
+            return None
+        return forced
+
+    @property
+    def refusal(self) -> str | None:
+        """Why the GCS must not fly what answers on this link (one line), or None: only
+        another sysid answers, two vehicles answer with the configured sysid, or the
+        heartbeat names the other flavour than ``flavour`` forces."""
+        connected = self._hb_ns != 0 and time.monotonic_ns() - self._hb_ns < self.heartbeat_timeout_s * 1e9
+        return self._flavour_conflict or self._guard.refusal(connected=connected, url=self.url, name=self.name)
+
+    def _check_refusal(self) -> None:
+        reason = self.refusal
+        if reason is not None and not self._refusal_said:
+            self._refusal_said = True
+            log.error("link %s: %s", self.name, reason)
+        self._refusal = reason
+
+    def _is_ardupilot(self) -> bool:
+        return self._hb_ns != 0 and self._autopilot == mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA
+
+    def _send_origin(self) -> None:
+        lat, lon, alt = self.ekf_origin
+        self._origin_sent = True
+        self._send(mavlink2.MAVLink_set_gps_global_origin_message(
+            self.target_system, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1e3)),
+            time.time_ns() // 1000,
+        ))
+
+    def _ardupilot_setup(self, now: int) -> int:
+        """One step of an ArduPilot's setup (reader thread): the EKF origin until it is
+        confirmed, and GUID_OPTIONS read, then bit 3 set (other bits kept). Returns when
+        it wants to run next."""
+        if not self.origin_confirmed and now >= self._next_origin_ns:
+            self._next_origin_ns = now + _SETUP_PERIOD_NS
+            self._send_origin()
+        if not self.thrust_is_thrust:
+            h = self._guid_handle
+            if h is None and now >= self._next_guid_ns:
+                self._guid_handle = self.get_param("GUID_OPTIONS")
+            elif h is not None and h.done:
+                self._guid_handle = None
+                if not h.ok:
+                    self._next_guid_ns = now + _SETUP_PERIOD_NS
+                    self._log.warn("guid", "link %s: %s: %s (retrying)", self.name, h.name, h.error)
+                elif int(h.value) & GUID_OPTIONS_THRUST_AS_THRUST:
+                    self.thrust_is_thrust = True
+                    log.info("link %s: GUID_OPTIONS %d: SET_ATTITUDE_TARGET thrust is thrust", self.name, int(h.value))
+                else:
+                    self._guid_handle = self.set_param(
+                        "GUID_OPTIONS", int(h.value) | GUID_OPTIONS_THRUST_AS_THRUST,
+                        param_type=mavlink2.MAV_PARAM_TYPE_INT32,
+                    )
+        return min(self._next_origin_ns if not self.origin_confirmed else now + _SETUP_PERIOD_NS,
+                   now + 50_000_000 if self._guid_handle is not None else now + _SETUP_PERIOD_NS)
 
     # --- sending -----------------------------------------------------------------------
 
@@ -321,7 +444,10 @@ class MavlinkLink:
 
     def send_attitude_target(self, target: AttitudeTarget) -> bool:
         """SET_ATTITUDE_TARGET of an ENU/FLU attitude target (see
-        :func:`.codec.attitude_target_message`). Returns True when sent."""
+        :func:`.codec.attitude_target_message`). Returns True when sent. To an ArduPilot
+        only once GUID_OPTIONS bit 3 is confirmed (its thrust would be a climb rate)."""
+        if not self.thrust_is_thrust and self._autopilot == mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA:
+            return self._reject_setpoint("attitude target", "ArduPilot's GUID_OPTIONS bit 3 not confirmed yet")
         try:
             msg = codec.attitude_target_message(
                 target,
@@ -359,7 +485,10 @@ class MavlinkLink:
     ) -> bool:
         """VISION_POSITION_ESTIMATE of a mocap pose (ENU position, ENU/FLU wxyz) taken at
         ``t_ns`` (mid-exposure, monotonic). Without variances the covariance is sent as
-        "unknown", so the autopilot uses its own noise parameters."""
+        "unknown", so the autopilot uses its own noise parameters. An ArduPilot gets
+        its EKF origin first."""
+        if not self._origin_sent and self._is_ardupilot():
+            self._send_origin()
         try:
             msg = codec.vision_position_estimate_message(
                 t_ns,
@@ -440,7 +569,10 @@ class MavlinkLink:
         return self.set_mode("OFFBOARD")
 
     def land(self) -> CommandHandle:
-        """MAV_CMD_NAV_LAND here (yaw, latitude, longitude unset: NaN per the spec)."""
+        """Land here: ArduPilot's LAND mode (custom mode 9); otherwise MAV_CMD_NAV_LAND
+        (yaw, latitude, longitude unset: NaN per the spec)."""
+        if self._is_ardupilot():
+            return self.set_mode("LAND")
         return self.command_long(mavlink2.MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, 0.0), name="land")
 
     def takeoff(self, alt_m: float) -> CommandHandle:
@@ -536,7 +668,7 @@ class MavlinkLink:
             latest = dict(self._latest)
             quality = self._seq.quality(now)
         hb_age = (now - hb_ns) * 1e-9 if hb_ns else math.inf
-        connected = hb_age < self.heartbeat_timeout_s
+        connected = hb_age < self.heartbeat_timeout_s and self._refusal is None
         has_hb = hb_ns != 0
         armed = has_hb and bool(base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
         tm = telemetry(latest, now)
@@ -578,7 +710,7 @@ class MavlinkLink:
         has_hb = hb_ns != 0
         armed = has_hb and bool(base_mode & mavlink2.MAV_MODE_FLAG_SAFETY_ARMED)
         return UavStatus(
-            connected=has_hb and (now - hb_ns) * 1e-9 < self.heartbeat_timeout_s,
+            connected=has_hb and (now - hb_ns) * 1e-9 < self.heartbeat_timeout_s and self._refusal is None,
             armed=armed,
             offboard=has_hb and mode_accepts_setpoints(autopilot, vtype, custom_mode),
             landed=landed(ess[0].landed_state if ess else None, armed),

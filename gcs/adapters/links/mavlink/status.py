@@ -219,3 +219,62 @@ def landed(landed_state: int | None, armed: bool) -> bool:
     if landed_state is not None and landed_state != mavlink2.MAV_LANDED_STATE_UNDEFINED:
         return landed_state == mavlink2.MAV_LANDED_STATE_ON_GROUND
     return not armed
+
+
+class SysidGuard:
+    """Who answers on a link, for the GCS to refuse what it must not fly.
+
+    - A vehicle whose sysid is not the configured one: autopilot heartbeats from other
+      system ids (at least ``foreign_heartbeats``) while none from ``target_system`` is
+      fresh. Another vehicle beside the configured one (a shared radio or router) is
+      not refused: only a link on which the configured sysid is silent.
+    - Two vehicles answering with the configured sysid: MAVLink's per-sender sequence
+      numbers of the autopilot component run backwards (two interleaved counters) in
+      ``regressions`` or more of the last ``window`` frames. One sender only ever moves
+      forward (a lost frame is a forward gap; a restart is one step back, once).
+
+    Pure bookkeeping, fed by the link's reader thread. :attr:`refusal` is the reason in
+    one line, or None; a duplicate is kept (a second vehicle does not leave because the
+    first went quiet), a wrong sysid clears when the configured one is heard.
+    """
+
+    __slots__ = ("_backwards", "_foreign", "_last_seq", "duplicate", "target_system", "regressions", "foreign_heartbeats")
+
+    def __init__(self, target_system: int, *, window: int = 64, regressions: int = 16, foreign_heartbeats: int = 3) -> None:
+        self.target_system = target_system
+        self.regressions = regressions
+        self.foreign_heartbeats = foreign_heartbeats
+        self._backwards: collections.deque[bool] = collections.deque(maxlen=window)
+        self._last_seq: int | None = None
+        self._foreign: dict[int, int] = {}
+        self.duplicate = False
+
+    def target_frame(self, seq: int) -> None:
+        """A frame of the configured sysid's autopilot component."""
+        last, self._last_seq = self._last_seq, seq
+        if last is None:
+            return
+        # Backwards by 1..127: another counter. The same seq again (gap 255) is not
+        # counted: a repeated frame, or a sender that never advances its seq.
+        self._backwards.append(128 <= ((seq - last - 1) & 0xFF) < 255)
+        if not self.duplicate and sum(self._backwards) >= self.regressions:
+            self.duplicate = True
+
+    def foreign_heartbeat(self, sysid: int) -> None:
+        """An autopilot heartbeat from another system id."""
+        self._foreign[sysid] = self._foreign.get(sysid, 0) + 1
+
+    def target_heartbeat(self) -> None:
+        self._foreign.clear()
+
+    def refusal(self, *, connected: bool, url: str, name: str) -> str | None:
+        if self.duplicate:
+            return (f"{name}: two vehicles answer as sysid {self.target_system} at {url} (their MAVLink sequence "
+                    f"numbers interleave): refusing to fly either; give each vehicle its own sysid")
+        if not connected:
+            seen = sorted(s for s, n in self._foreign.items() if n >= self.foreign_heartbeats)
+            if seen:
+                ids = ", ".join(map(str, seen))
+                return (f"{name}: the vehicle at {url} answers as sysid {ids}, not the configured sysid "
+                        f"{self.target_system} (team.followers sysid): refusing it")
+        return None

@@ -1,0 +1,131 @@
+"""The GCS refuses what it must not fly (issue 10): a vehicle answering with a sysid that
+is not the configured one, and two vehicles answering with the same sysid. Raw pymavlink
+peers on loopback UDP against the real :class:`MavlinkLink`, and ``tandem gcs`` itself
+against a wrong-sysid peer (it says so in one line and exits 1 without arming)."""
+
+from __future__ import annotations
+
+import os
+
+os.environ["MAVLINK20"] = "1"
+
+import socket
+import threading
+import time
+
+import pytest
+from helpers import tandem, wait_until
+from pymavlink.dialects.v20 import ardupilotmega as mav2
+
+from gcs.adapters.links.mavlink import MavlinkLink
+
+pytestmark = pytest.mark.timeout(120)
+
+
+class Peer:
+    """A raw MAVLink 2 'vehicle' on its own UDP socket of 127.0.0.1: it answers a GCS at
+    ``gcs_address`` (or whoever last sent to it) with a heartbeat and an ATTITUDE stream
+    at ``hz``, from its own sequence counter, on its own thread."""
+
+    def __init__(self, sysid: int, *, gcs_address: tuple[str, int] | None = None, bind_port: int = 0,
+                 hz: float = 50.0, autopilot: int = mav2.MAV_AUTOPILOT_PX4) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", bind_port))
+        self.sock.settimeout(0.01)
+        self.port = self.sock.getsockname()[1]
+        self.mav = mav2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        self.gcs = gcs_address
+        self.period_s = 1.0 / hz
+        self.autopilot = autopilot
+        self.heard: list[str] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+
+    def __enter__(self) -> Peer:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+        self.sock.close()
+
+    def _send(self, msg) -> None:
+        if self.gcs is not None:
+            self.sock.sendto(msg.pack(self.mav), self.gcs)
+            self.mav.seq = (self.mav.seq + 1) % 256  # pack() leaves it to the sender
+
+    def _run(self) -> None:
+        n = 0
+        next_s = time.monotonic()
+        while not self._stop.is_set():
+            try:
+                data, addr = self.sock.recvfrom(65535)
+                self.gcs = self.gcs or addr
+                for m in self.mav.parse_buffer(data) or ():
+                    self.heard.append(m.get_type())
+            except (TimeoutError, BlockingIOError):
+                pass
+            now = time.monotonic()
+            if now >= next_s:
+                next_s += self.period_s
+                if n % 10 == 0:
+                    self._send(self.mav.heartbeat_encode(mav2.MAV_TYPE_QUADROTOR, self.autopilot, 0, 0, 3))
+                self._send(self.mav.attitude_encode(int(now * 1e3) & 0xFFFFFFFF, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
+                n += 1
+
+
+def test_a_vehicle_answering_with_another_sysid_is_refused():
+    with Peer(sysid=2) as peer:
+        with MavlinkLink(f"udp:127.0.0.1:{peer.port}", target_system=1, name="uav1") as link:
+            reason = wait_until(lambda: link.refusal, 5.0, "the link's refusal")
+            assert "answers as sysid 2" in reason and "configured sysid 1" in reason and "uav1" in reason
+            time.sleep(0.3)
+            assert not link.uav_status().connected and not link.status().connected
+            h = link.set_mode_offboard()
+            assert h.wait(1.0) and not h.ok  # never heard as sysid 1: nothing to drive
+
+
+def test_two_vehicles_with_the_configured_sysid_are_refused():
+    # The GCS listens (udpin); two vehicles of sysid 1 send to it, each with its own
+    # sequence counter: their frames interleave.
+    with MavlinkLink("udpin:127.0.0.1:0", target_system=1, name="uav1") as link:
+        gcs = link.local_address
+        with Peer(sysid=1, gcs_address=gcs) as a:
+            assert wait_until(lambda: link.status().connected, 5.0, "the first vehicle")
+            assert link.refusal is None  # one vehicle alone is fine, however long
+            time.sleep(1.0)
+            assert link.refusal is None
+            with Peer(sysid=1, gcs_address=gcs, hz=40.0) as b:
+                reason = wait_until(lambda: link.refusal, 5.0, "the duplicate refusal")
+                time.sleep(0.1)
+                assert not link.uav_status().connected
+                assert a.heard or b.heard  # the GCS did talk to them
+        assert "two vehicles answer as sysid 1" in reason
+        # Kept after the second one left: which of the two is flying is unknown.
+        time.sleep(0.2)
+        assert link.refusal is not None and not link.uav_status().connected
+
+
+def test_another_vehicle_beside_the_configured_one_is_not_refused():
+    with MavlinkLink("udpin:127.0.0.1:0", target_system=1, name="uav1") as link:
+        gcs = link.local_address
+        with Peer(sysid=1, gcs_address=gcs), Peer(sysid=7, gcs_address=gcs):
+            assert wait_until(lambda: link.status().connected, 5.0, "sysid 1")
+            time.sleep(1.5)
+            assert link.refusal is None and link.uav_status().connected
+            assert link.status().counters.other_system > 20
+
+
+def test_tandem_gcs_refuses_a_wrong_sysid_and_exits(tmp_path, write_config, reaper):
+    # The vehicle the config points at (uav1, sysid 1) answers as sysid 3.
+    cfg, path = write_config()
+    port = int(cfg.team.followers[0].mavlink.rsplit(":", 1)[1])
+    with Peer(sysid=3, bind_port=port, hz=20.0, autopilot=mav2.MAV_AUTOPILOT_ARDUPILOTMEGA) as peer:
+        p = tandem("gcs", "--config", str(path), "--no-viewer", "--out", str(tmp_path / "run"))
+        reaper(p)
+        stdout, stderr = p.communicate(timeout=90)
+    assert p.returncode == 1, f"stdout:\n{stdout}\nstderr:\n{stderr}"
+    line = next(ln for ln in stdout.splitlines() if ln.startswith("gcs: refused:"))
+    assert "answers as sysid 3" in line and "configured sysid 1" in line
+    assert "COMMAND_LONG" not in peer.heard  # never asked to arm or change mode
