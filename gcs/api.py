@@ -1,15 +1,18 @@
 """tandem for notebooks and scripts: the same code the CLI calls, in a few names.
 
->>> from gcs.api import load_config, simulate, gains
+>>> from gcs.api import load_config, simulate, gains, sweep
 >>> cfg = load_config(**{"trajectory.speed_max_mps": 0.4})
 >>> run = simulate(cfg, seed=3)
 >>> run.metrics.uav["x_max_m"], run.completed
 >>> run.series["uav1"]["ex_m"].max()  # numpy arrays, one value per GCS cycle
+>>> sw = sweep(load_config("config/aggressive.toml"), runs=20, workers=2)
+>>> sw.document["designs"]["single"]["success_rate"]  # tandem.sweep.v1
 
 ``load_config`` takes dotted keys as overrides (validated exactly as the file is: a bad
 one raises :class:`gcs.config.ConfigError` naming the key); ``simulate`` runs
 ``tandem simulate`` in process and returns the typed metrics and the cooperative
-phase's time series as numpy arrays; ``gains`` is ``tandem gains``'s design.
+phase's time series as numpy arrays; ``gains`` is ``tandem gains``'s design; ``sweep``
+is ``tandem sweep``'s Monte Carlo (the ``tandem.sweep.v1`` document and one row per run).
 """
 
 from __future__ import annotations
@@ -23,9 +26,10 @@ import numpy as np
 from gcs.config import Config, ConfigError
 from gcs.config import load_config as _load_config
 from gcs.core.control.fuzzy import FuzzyDesign, InfeasibleDesign, design_for
+from gcs.processes.sweep import SweepResult
 
-__all__ = ["Config", "ConfigError", "FuzzyDesign", "InfeasibleDesign", "Metrics", "SimulationRun", "gains",
-           "load_config", "simulate"]
+__all__ = ["Config", "ConfigError", "FuzzyDesign", "InfeasibleDesign", "Metrics", "SimulationRun", "SweepResult",
+           "gains", "load_config", "simulate", "sweep"]
 
 
 def _nest(dotted: dict[str, Any]) -> dict[str, Any]:
@@ -133,3 +137,28 @@ def gains(cfg: Config | None = None) -> FuzzyDesign:
     """``tandem gains``: the LMI design of the fuzzy attitude gains (Theorems 2-4, eq.
     17-20) for ``cfg``'s airframe; raises :class:`InfeasibleDesign` when there is none."""
     return design_for(cfg or load_config())
+
+
+def sweep(
+    cfg: Config | None = None,
+    *,
+    runs: int = 20,
+    seed: int | None = None,
+    vary: dict[str, tuple[float, float]] | str | None = None,
+    designs: list[str] | str | None = None,
+    workers: int | None = None,
+    dask: str | None = None,
+    out_dir: str | pathlib.Path | None = None,
+) -> SweepResult:
+    """``tandem sweep``: ``runs`` draws of plant mass/inertia, wind and mocap latency
+    (``vary``: ``{"mass": (0.8, 1.2), ...}`` or the CLI's ``"mass=0.8:1.2,..."``; default
+    all four), each flown by every design (default ``["fuzzy", "single"]``), on
+    ``workers`` local processes (default: the cores) or a Dask scheduler. Deterministic
+    for a seed (``cfg.sim.seed`` when None) whatever the workers. ``.document`` is the
+    ``tandem.sweep.v1`` object, ``.rows`` one dict per run; with ``out_dir`` also
+    ``sweep.json``, ``results.csv`` and ``sweep.png`` there."""
+    from gcs.processes.sweep import sweep as _sweep
+    from vehicles_sim.inprocess import simulate as _simulate
+
+    return _sweep(cfg or load_config(), simulate=_simulate, runs=runs, seed=seed, vary=vary, designs=designs, workers=workers,
+                  dask=dask, out_dir=out_dir)

@@ -146,6 +146,13 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from gcs.processes.sweep import cmd_sweep as run
+    from vehicles_sim.inprocess import simulate
+
+    return run(args, simulate=simulate)
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from gcs.processes.bench import cmd_bench as run
 
@@ -206,6 +213,22 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quick", action="store_true", help="fewer repetitions (noisier)")
     p.add_argument("--no-stack", action="store_true", help="skip the figures that need the distributed stack")
     p.set_defaults(func=cmd_bench)
+
+    p = sub.add_parser("sweep", help="Monte Carlo of the in-process simulation over plant mismatch, wind, mocap "
+                                     "latency and seeds, per attitude design; sweep.json, results.csv, sweep.png")
+    _add_config(p)
+    p.add_argument("--runs", type=int, default=20, help="draws (each flown by every design; default 20)")
+    p.add_argument("--seed", type=int, default=None, help="sweep seed (default: sim.seed of the config)")
+    p.add_argument("--vary", default=None, metavar="KEY=LO:HI,...",
+                   help="uniform ranges of mass, inertia (plant/design scales), wind (gust and mean factor), "
+                        "latency_s (mocap); default mass=0.8:1.2,inertia=0.8:1.2,wind=0:1.0,latency_s=0.005:0.03")
+    p.add_argument("--designs", default=None, help="comma list of attitude designs (default fuzzy,single)")
+    p.add_argument("--workers", type=int, default=None, help="local worker processes (default: the cores)")
+    p.add_argument("--dask", default=None, metavar="SCHEDULER",
+                   help="run on this Dask scheduler (tcp://host:8786) instead of local workers (extra: cluster)")
+    p.add_argument("--out", type=pathlib.Path, default=None, help="folder for the results (default runs/sweep-<timestamp>)")
+    p.add_argument("--json", action="store_true", help="print the tandem.sweep.v1 object and nothing else")
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("report", help="redraw RUN_DIR/report.png (Figs. 8-11) and print the metrics table")
     p.add_argument("run_dir", type=pathlib.Path, metavar="RUN_DIR", help="a run folder (tandem run or simulate --out)")

@@ -589,22 +589,48 @@ def _merge(base: dict[str, Any], overrides: Mapping[str, Any]) -> dict[str, Any]
     return out
 
 
-def load_config(
-    path: str | pathlib.Path | None = None, *, overrides: Mapping[str, Any] | None = None
-) -> Config:
-    """Load and validate a config file; ``overrides`` (nested dict) is merged in first.
+def _extend(base: Any, derived: Any) -> Any:
+    if isinstance(base, dict) and isinstance(derived, dict):
+        return {**base, **{k: _extend(base[k], v) if k in base else v for k, v in derived.items()}}
+    if (isinstance(base, list) and isinstance(derived, list) and derived
+            and all(isinstance(d, dict) for d in base + derived)):
+        return [_extend(base[i], d) if i < len(base) else d for i, d in enumerate(derived)]
+    return derived
 
-    Raises :class:`ConfigError` naming the file, the key and the reason.
-    """
-    p = pathlib.Path(path) if path is not None else DEFAULT_CONFIG_PATH
+
+def _read_toml(p: pathlib.Path) -> dict[str, Any]:
     try:
-        raw = tomllib.loads(p.read_text(encoding="utf-8"))
+        return tomllib.loads(p.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise ConfigError(p, "", "file not found") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise ConfigError(p, "", f"cannot read: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(p, "", f"invalid TOML: {exc}") from None
+
+
+def load_config(
+    path: str | pathlib.Path | None = None, *, overrides: Mapping[str, Any] | None = None
+) -> Config:
+    """Load and validate a config file; ``overrides`` (nested dict) is merged in first.
+
+    A top-level ``extends = "default.toml"`` (relative to the file) takes every key from
+    that file first, so a scenario file (config/aggressive.toml) holds only what differs
+    and stays complete as keys are added. Tables merge key by key, an array of tables
+    element by element (its n-th ``[[team.followers]]`` over the base's n-th; its length
+    wins), other arrays (waypoints) replace. Raises :class:`ConfigError` naming the file, the key
+    and the reason.
+    """
+    p = pathlib.Path(path) if path is not None else DEFAULT_CONFIG_PATH
+    raw = _read_toml(p)
+    base = raw.pop("extends", None)
+    if base is not None:
+        if not isinstance(base, str) or not base:
+            raise ConfigError(p, "extends", "must be the name of a config file, relative to this one")
+        base_raw = _read_toml(p.parent / base)
+        if "extends" in base_raw:
+            raise ConfigError(p.parent / base, "extends", "a base config cannot itself extend another")
+        raw = _extend(base_raw, raw)
     if overrides:
         raw = _merge(raw, overrides)
     return config_from_dict(raw, source=p)

@@ -1,6 +1,7 @@
 """The notebook API (gcs.api) is the CLI's code: same config rules, same simulation."""
 
 import json
+import pathlib
 import subprocess
 import sys
 
@@ -43,3 +44,20 @@ def test_simulate_returns_typed_metrics_and_numpy_series_equal_to_the_cli():
 def test_gains_is_the_design_tandem_gains_prints():
     d = api.gains(api.load_config())
     assert len(d.gains) == 8
+
+
+def test_sweep_is_the_cli_code(tmp_path):
+    """api.sweep is tandem sweep's code: the same document as --json prints (which, piped,
+    is the only thing on stdout and nothing goes to stderr)."""
+    assert "sweep" in api.__all__ and "SweepResult" in api.__all__
+    aggressive = str(pathlib.Path(__file__).resolve().parents[2] / "config" / "aggressive.toml")
+    cfg = api.load_config(aggressive)
+    res = api.sweep(cfg, runs=1, seed=2, designs=["single"], workers=1, out_dir=tmp_path / "api")
+    assert isinstance(res, api.SweepResult) and len(res.rows) == 1
+    assert (tmp_path / "api" / "sweep.json").exists()
+    cli = subprocess.run([sys.executable, "-m", "gcs.cli", "sweep", "--config", aggressive, "--runs", "1",
+                          "--seed", "2", "--designs", "single", "--workers", "1", "--json", "--out",
+                          str(tmp_path / "cli")], capture_output=True, text=True, timeout=300)
+    assert cli.returncode == 0 and cli.stderr == ""
+    doc = json.loads(cli.stdout)
+    assert doc["schema"] == "tandem.sweep.v1" and doc["designs"] == res.document["designs"]
