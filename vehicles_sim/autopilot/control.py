@@ -32,6 +32,9 @@ _BRAKE_TILT_RAD = 0.25
 
 
 class FlightControl:
+    _att_cache: tuple | None = None
+    """(setpoint, MPC_TILTMAX_AIR, roll, pitch, yaw): the attitude a quaternion setpoint
+    flies, kept while the same setpoint is flown (ticks outnumber setpoints 2:1)."""
 
     def _enter(self, nav: Nav) -> None:
         """State captured when a navigation state begins: the hold point is where the
@@ -187,14 +190,20 @@ class FlightControl:
     def _attitude_offboard(self, dt: float) -> AttitudeTarget | None:
         sp = self._att_sp
         assert sp is not None
-        tilt_max = math.radians(self.params["MPC_TILTMAX_AIR"])
         if sp.thrust is not None:
             self._thrust_hold = _clip(sp.thrust, 0.0, 1.0)
         thrust = self._thrust_hold
         rates = sp.body_rates_radps
         yaw_rate = rates[2] if rates[2] is not None else 0.0
+        tilt_deg = self.params["MPC_TILTMAX_AIR"]
         if sp.quaternion_wxyz is not None:
-            roll, pitch, yaw = euler_from_quat(sp.quaternion_wxyz)
+            c = self._att_cache
+            if c is not None and c[0] is sp and c[1] == tilt_deg:
+                roll, pitch, yaw = c[2], c[3], c[4]
+            else:
+                roll, pitch, yaw = euler_from_quat(sp.quaternion_wxyz)
+                roll, pitch = self._tilt_clip(roll, pitch, math.radians(tilt_deg))
+                self._att_cache = (sp, tilt_deg, roll, pitch, yaw)
         else:
             # Body-rate setpoint: the fuzzy law takes an attitude reference, so the rates
             # are integrated into one (ZYX kinematics), starting from the attitude now.
@@ -210,18 +219,23 @@ class FlightControl:
             r[1] += (q * cphi - w * sphi) * dt
             r[2] = wrap_pi(r[2] + (q * sphi + w * cphi) / cth * dt)
             roll, pitch, yaw = r
-        # Clip the tilt (angle of body z from vertical, cos = cos(roll) cos(pitch)).
-        tilt = math.acos(_clip(math.cos(roll) * math.cos(pitch), -1.0, 1.0))
-        if tilt > tilt_max:
-            s = tilt_max / tilt
-            roll, pitch = roll * s, pitch * s
-            if self._rate_ref is not None:
-                self._rate_ref[0], self._rate_ref[1] = roll, pitch
+            roll, pitch = self._tilt_clip(roll, pitch, math.radians(tilt_deg))
+            r[0], r[1] = roll, pitch
         self.position_target = None
         self._ref_active = False
         if self._landed and thrust <= 0.0:
             self._idle()
         return AttitudeTarget(roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw, thrust=thrust, yaw_rate_radps=yaw_rate)
+
+    @staticmethod
+    def _tilt_clip(roll: float, pitch: float, tilt_max: float) -> tuple[float, float]:
+        """Roll and pitch scaled down to the tilt limit (the angle of body z from the
+        vertical: cos(tilt) = cos(roll) cos(pitch))."""
+        tilt = math.acos(_clip(math.cos(roll) * math.cos(pitch), -1.0, 1.0))
+        if tilt > tilt_max:
+            s = tilt_max / tilt
+            return roll * s, pitch * s
+        return roll, pitch
 
     def _descend(self, climb_mps: float | None = None) -> AttitudeTarget | None:
         """No position: level, hold heading, descend at MPC_LAND_SPEED (or climb at

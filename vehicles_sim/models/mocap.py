@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -29,8 +30,10 @@ class MocapParams:
     outlier_m: float
 
 
-@dataclass(frozen=True, slots=True)
-class MocapSample:
+class MocapSample(NamedTuple):
+    """Immutable, and a NamedTuple rather than a frozen dataclass: one is built per body
+    per frame, and a frozen dataclass's __init__ costs four times as much."""
+
     body: str
     seq: int
     t_exposure_s: float
@@ -87,9 +90,8 @@ class MocapModel:
         self._seq += 1
         # The same number of draws per sample whatever happens, so that a change of one
         # probability does not reshuffle every later sample.
-        u, nrm = self._uniform.take, self._normal.take
-        u_drop, u_out = u(), u()
-        n = [nrm(), nrm(), nrm(), nrm(), nrm(), nrm()]
+        u_drop, u_out = self._uniform.take_n(2)
+        n = self._normal.take_n(6)
         if u_drop < p.dropout_probability:
             self.dropped += 1
             return None
@@ -104,11 +106,4 @@ class MocapModel:
         rx, ry, rz = 0.5 * a * n[3], 0.5 * a * n[4], 0.5 * a * n[5]
         dq = (math.sqrt(max(0.0, 1.0 - rx * rx - ry * ry - rz * rz)), rx, ry, rz)
         q = quat_normalize(quat_multiply(quaternion_wxyz, dq))
-        return MocapSample(
-            body=body,
-            seq=self._seq,
-            t_exposure_s=t_s,
-            t_arrival_s=arrival,
-            position_m=(px, py, pz),
-            quaternion_wxyz=q,
-        )
+        return MocapSample(body, self._seq, t_s, arrival, (px, py, pz), q)

@@ -142,6 +142,12 @@ class QuadrotorParams:
         for ok, message in checks:
             if not ok:
                 raise ValueError(message)
+        # mix()'s constants, computed once (it runs at every attitude tick).
+        kf, w_min, w_max = self.thrust_coeff_N_per_radps2, self.motor_speed_min_radps, self.motor_speed_max_radps
+        object.__setattr__(self, "_mix_k", (
+            kf, w_min, w_max, kf * w_min * w_min, kf * w_max * w_max,
+            0.25 / (self.arm_length_m * _SQRT1_2), self.torque_coeff_m, 1.0 / kf,
+        ))
         if not self.motor_speed_min_radps <= self.hover_motor_speed_radps <= self.motor_speed_max_radps:
             raise ValueError(
                 f"hover speed {self.hover_motor_speed_radps:.1f} rad/s is outside "
@@ -227,11 +233,7 @@ def mix(params: QuadrotorParams, thrust_N: float, torque_Nm: Sequence[float]) ->
     tau_y = tau_y if _isfinite(tau_y) else 0.0
     tau_z = tau_z if _isfinite(tau_z) else 0.0
 
-    kf = params.thrust_coeff_N_per_radps2
-    w_min, w_max = params.motor_speed_min_radps, params.motor_speed_max_radps
-    f_min, f_max = kf * w_min * w_min, kf * w_max * w_max
-    inv_4d = 0.25 / (params.arm_length_m * _SQRT1_2)
-    km = params.torque_coeff_m
+    kf, w_min, w_max, f_min, f_max, inv_4d, km, inv_kf = params._mix_k  # type: ignore[attr-defined]
     rx, ry = tau_x * inv_4d, tau_y * inv_4d
     yz = 0.25 * tau_z / km if km > 0.0 else 0.0
 
@@ -261,12 +263,16 @@ def mix(params: QuadrotorParams, thrust_N: float, torque_Nm: Sequence[float]) ->
             yz = yz * (room / ay) if room > 0.0 else 0.0
         f1, f2, f3, f4 = f1 - yz, f2 - yz, f3 + yz, f4 + yz
 
-    inv_kf = 1.0 / kf
-    out = []
-    for f in (f1, f2, f3, f4):
-        w = math.sqrt(f * inv_kf) if f > 0.0 else 0.0
-        out.append(w_min if w < w_min else (w_max if w > w_max else w))
-    return (out[0], out[1], out[2], out[3])
+    w1 = math.sqrt(f1 * inv_kf) if f1 > 0.0 else 0.0
+    w2 = math.sqrt(f2 * inv_kf) if f2 > 0.0 else 0.0
+    w3 = math.sqrt(f3 * inv_kf) if f3 > 0.0 else 0.0
+    w4 = math.sqrt(f4 * inv_kf) if f4 > 0.0 else 0.0
+    return (
+        w_min if w1 < w_min else (w_max if w1 > w_max else w1),
+        w_min if w2 < w_min else (w_max if w2 > w_max else w2),
+        w_min if w3 < w_min else (w_max if w3 > w_max else w3),
+        w_min if w4 < w_min else (w_max if w4 > w_max else w4),
+    )
 
 
 class Quadrotor:

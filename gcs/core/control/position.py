@@ -126,28 +126,31 @@ class PositionPID:
         integrate: bool = True,
     ) -> AttitudeTarget:
         p = self.params
-        kp = (p.kp_xy_per_s2, p.kp_xy_per_s2, p.kp_z_per_s2)
-        ki = (p.ki_xy_per_s3, p.ki_xy_per_s3, p.ki_z_per_s3)
-        kd = (p.kd_xy_per_s, p.kd_xy_per_s, p.kd_z_per_s)
+        kxy, kz = p.kp_xy_per_s2, p.kp_z_per_s2
+        ixy, iz = p.ki_xy_per_s3, p.ki_z_per_s3
+        dxy, dz = p.kd_xy_per_s, p.kd_z_per_s
         lim = p.integral_limit_mps2
-        a = [0.0, 0.0, 0.0]
-        for i in range(3):
-            e = reference.position_m[i] - position_m[i]
-            if integrate:
-                self._integral[i] = _clip(self._integral[i] + ki[i] * e * dt_s, -lim, lim)
-            a[i] = (
-                reference.accel_mps2[i]
-                + kp[i] * e
-                + self._integral[i]
-                + kd[i] * (reference.velocity_mps[i] - velocity_mps[i])
-            )
-        h = math.hypot(a[0], a[1])
+        rx, ry, rz = reference.position_m
+        ex, ey, ez = rx - position_m[0], ry - position_m[1], rz - position_m[2]
+        gx, gy, gz = self._integral
+        if integrate:
+            # The axes written out (a loop over 3-tuples cost more than its arithmetic).
+            gx = _clip(gx + ixy * ex * dt_s, -lim, lim)
+            gy = _clip(gy + ixy * ey * dt_s, -lim, lim)
+            gz = _clip(gz + iz * ez * dt_s, -lim, lim)
+            self._integral = [gx, gy, gz]
+        fx, fy, fz = reference.accel_mps2
+        wx, wy, wz = reference.velocity_mps
+        ax = fx + kxy * ex + gx + dxy * (wx - velocity_mps[0])
+        ay = fy + kxy * ey + gy + dxy * (wy - velocity_mps[1])
+        az = fz + kz * ez + gz + dz * (wz - velocity_mps[2])
+        h = math.hypot(ax, ay)
         if h > p.accel_max_xy_mps2:
-            a[0] *= p.accel_max_xy_mps2 / h
-            a[1] *= p.accel_max_xy_mps2 / h
-        a[2] = _clip(a[2], -p.accel_max_z_mps2, p.accel_max_z_mps2)
+            ax *= p.accel_max_xy_mps2 / h
+            ay *= p.accel_max_xy_mps2 / h
+        az = _clip(az, -p.accel_max_z_mps2, p.accel_max_z_mps2)
         roll, pitch, thrust = attitude_from_accel(
-            (a[0], a[1], a[2]), reference.yaw_rad, tilt_max_rad=p.tilt_max_rad, hover_thrust=p.hover_thrust
+            (ax, ay, az), reference.yaw_rad, tilt_max_rad=p.tilt_max_rad, hover_thrust=p.hover_thrust
         )
         if not all(map(math.isfinite, (roll, pitch, thrust, reference.yaw_rad, reference.yaw_rate_radps))):
             # A non-finite estimate or reference must not reach the motors: level out at
