@@ -359,6 +359,52 @@ class Estimation(_S):
     reject_window_s: Pos
 
 
+MOCAP_SYSTEMS = ("mock", "optitrack", "optitrack_closed_source", "vicon", "qualisys", "nokov", "vrpn",
+                 "motionanalysis", "fzmotion")
+"""The systems ``motioncapture.connect`` knows (libmotioncapture's src/motioncapture.cpp)."""
+
+
+class MocapSource(_S):
+    """Where the GCS's mocap poses come from (``tandem mocap-bridge``, docs/mocap.md)."""
+
+    backend: Literal["zenoh", "motioncapture"]
+    """zenoh: poses already on Zenoh (the simulated mocap, any other bridge);
+    motioncapture: ``tandem gcs`` runs ``tandem mocap-bridge`` over libmotioncapture."""
+    system: str
+    """motioncapture: the ``motioncapture.connect`` type (optitrack, vicon, qualisys, ...)."""
+    hostname: str
+    """motioncapture: the mocap server's address."""
+    options: dict[str, str]
+    """More ``motioncapture.connect`` options, passed through as strings."""
+    up_axis: Literal["y", "z"]
+    """The streamed frame's up axis: y (Motive's default Y-up streaming) or z."""
+    connect_timeout_s: Annotated[float, msgspec.Meta(gt=0, le=600)]
+    """A server that has not answered after this is an error (the bridge exits)."""
+    latency_s: Annotated[float, msgspec.Meta(ge=0, le=1)]
+    """Exposure to receipt, subtracted from the receipt time to stamp a frame
+    (libmotioncapture's Python binding reports no latency of its own)."""
+    rate_min_hz: NonNeg
+    """The bridge warns when the frame rate or a body's rate leaves [rate_min_hz, rate_max_hz]."""
+    rate_max_hz: Pos
+    bodies: dict[str, str]
+    """Vehicle name -> its rigid body's name in the mocap system (motioncapture)."""
+
+    def __post_init__(self) -> None:
+        if self.rate_min_hz > self.rate_max_hz:
+            raise ValueError("`rate_min_hz`: must be <= rate_max_hz")
+        if self.backend != "motioncapture":
+            return
+        if self.system not in MOCAP_SYSTEMS:
+            raise ValueError(f"`system`: {self.system!r} is not one of {', '.join(MOCAP_SYSTEMS)}")
+        if not self.hostname and self.system != "mock":
+            raise ValueError("`hostname`: required with backend = \"motioncapture\"")
+        if "hostname" in self.options:
+            raise ValueError("`options`: set hostname as its own key, not in options")
+        rigid = list(self.bodies.values())
+        if len(set(rigid)) != len(rigid) or not all(rigid):
+            raise ValueError(f"`bodies`: rigid-body names must be unique and non-empty, got {rigid}")
+
+
 class Mocap(_S):
     rate_hz: Annotated[float, msgspec.Meta(ge=10, le=1000)]
     position_noise_m: NonNeg
@@ -368,6 +414,7 @@ class Mocap(_S):
     dropout_probability: Prob
     outlier_probability: Prob
     outlier_m: NonNeg
+    source: MocapSource
 
 
 class Wind(_S):
@@ -555,6 +602,19 @@ class Config(_S):
     mavlink: Mavlink
     viewer: Viewer
 
+    def __post_init__(self) -> None:
+        src = self.mocap.source
+        if src.backend == "motioncapture":
+            vehicles = [self.ugv.name, *(f.name for f in self.team.followers)]
+            missing = [v for v in vehicles if v not in src.bodies]
+            unknown = sorted(set(src.bodies) - set(vehicles))
+            if missing or unknown:
+                raise ValueError(f"`mocap.source.bodies`: must map exactly the vehicles {vehicles} to rigid bodies"
+                                 + (f"; missing {missing}" if missing else "") + (f"; unknown {unknown}" if unknown else ""))
+            if self.mavlink.vision_path == "direct":
+                raise ValueError("`mocap.source.backend`: \"motioncapture\" needs mavlink.vision_path = \"gcs\" "
+                                 "(the bridge sends no VISION_POSITION_ESTIMATE to the autopilots)")
+
 
 _PATH_RE = re.compile(r"^(?P<reason>.*?)(?: - at `\$(?P<path>[^`]*)`)?$", re.S)
 
@@ -573,7 +633,7 @@ def _split_validation_error(message: str) -> tuple[str, str]:
     if elem:
         key = f"{key}.{elem.group(1)}" if key else elem.group(1)
     # A check of one field of the struct names it first: "`mavlink`: reason".
-    own = re.match(r"`([a-z_][a-z0-9_]*)`: (.*)$", reason, re.S)
+    own = re.match(r"`([a-z_][a-z0-9_.]*)`: (.*)$", reason, re.S)
     if own:
         key, reason = (f"{key}.{own.group(1)}" if key else own.group(1)), own.group(2)
     return key, reason
