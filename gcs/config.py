@@ -471,6 +471,9 @@ class ZenohSecurity(_S):
     GCS reads it. "" when an outside router does the checking."""
     access_control: bool
     """The hub enforces the standard rules (who may put on which key), by username."""
+    direct_dictionary_file: str
+    """usrpwd with ``zenoh.direct_endpoints``: the ``user:password`` lines (mocap, ugv)
+    the GCS checks on its direct endpoints; "" otherwise."""
     tls: ZenohTls
 
     def __post_init__(self) -> None:
@@ -480,6 +483,7 @@ class ZenohSecurity(_S):
             if not pathlib.Path(self.credentials_dir).is_dir():
                 raise ValueError(f"credentials_dir: no such folder {self.credentials_dir!r}")
             _check_file("dictionary_file", self.dictionary_file)
+            _check_file("direct_dictionary_file", self.direct_dictionary_file)
             if self.access_control and not self.dictionary_file:
                 raise ValueError("access_control needs dictionary_file (rules match the "
                                  "usernames the hub has authenticated)")
@@ -503,10 +507,20 @@ class Zenoh(_S):
     gcs_listen: list[str]
     node_listen: list[str]
     connect: list[str]
+    direct_endpoints: list[str]
+    """``unixsock-stream/PATH`` endpoints where the GCS, when it is not the hub, also
+    listens and the mocap and the UGV also connect: their poses and the drive commands
+    take one hop instead of two through the hub (tandem run sets one; [] = off)."""
     multicast_scouting: bool
     security: ZenohSecurity
 
     def __post_init__(self) -> None:
+        for ep in self.direct_endpoints:
+            # The GCS's access rules tell the hub's link from a direct one by its protocol.
+            if not ep.startswith("unixsock-stream/"):
+                raise ValueError(f"direct_endpoints: {ep!r}: only unixsock-stream/PATH (same host)")
+        if self.direct_endpoints and self.security.mode == "usrpwd" and not self.security.direct_dictionary_file:
+            raise ValueError("direct_endpoints with security usrpwd needs security.direct_dictionary_file")
         # hub = "router" with security per_run: `tandem router --config F` writes the
         # credentials and the config its clients use (tandem run refuses to make its own:
         # the router would not know them).

@@ -289,6 +289,12 @@ def zenoh_settings(cfg: Config, *, role: str, name: str | None = None) -> ZenohS
     common = dict(mode=z.mode, multicast_scouting=z.multicast_scouting, cfg=cfg, role=role, name=name)
     if role == z.hub:
         return ZenohSettings(listen=tuple(z.gcs_listen), connect=(), **common)
+    # zenoh.direct_endpoints: the mocap's poses and the GCS's drive commands skip the hub
+    # (zenoh_security.direct_access_control keeps the hub's rules on that link).
+    if role == "gcs":
+        return ZenohSettings(listen=(*z.node_listen, *z.direct_endpoints), connect=tuple(z.connect), **common)
+    if role in zenoh_security.DIRECT_USERS:
+        return ZenohSettings(listen=tuple(z.node_listen), connect=(*z.connect, *z.direct_endpoints), **common)
     return ZenohSettings(listen=tuple(z.node_listen), connect=tuple(z.connect), **common)
 
 

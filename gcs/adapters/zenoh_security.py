@@ -35,6 +35,7 @@ import json
 import os
 import pathlib
 import secrets
+import tempfile
 from typing import Any
 
 from gcs.config import Config, ConfigError, config_from_dict, config_to_dict
@@ -131,6 +132,32 @@ def access_control(cfg: Config) -> dict[str, Any]:
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
 
 
+DIRECT_USERS = ("mocap", "ugv")
+"""Who may connect to the GCS's ``zenoh.direct_endpoints`` (its poses, its drive commands)."""
+
+
+def direct_access_control(cfg: Config) -> dict[str, Any]:
+    """zenoh's ``access_control`` block of a GCS with ``direct_endpoints``: the mocap and
+    the UGV, authenticated there, may put what the hub lets them put and read what the
+    hub delivers (the hub's own rules, for those two users); the link to the hub (the
+    only one of another protocol than unixsock-stream: the GCS listens on nothing else)
+    carries everything, judged already by the hub. Anything else is denied, so a direct
+    user cannot have the GCS relay, under the GCS's name, what the hub refuses it."""
+    hub_acl = access_control(cfg)
+    keep = {"meta", "deliver", *(f"{u}-put" for u in DIRECT_USERS)}
+    rules = [r for r in hub_acl["rules"] if r["id"] in keep]
+    rules.append({"id": "hub-link", "permission": "allow", "flows": ["ingress", "egress"],
+                  "messages": _META_MESSAGES + _DATA_MESSAGES, "key_exprs": ["**"]})
+    protocols = sorted({ep.split("/", 1)[0] for ep in cfg.zenoh.connect} or {"tcp"})
+    subjects = [{"id": "direct", "usernames": list(DIRECT_USERS)},
+                *({"id": u, "usernames": [u]} for u in DIRECT_USERS),
+                {"id": "hub-link", "link_protocols": protocols}]
+    policies = [{"rules": ["meta", "deliver"], "subjects": ["direct"]},
+                *({"rules": [f"{u}-put"], "subjects": [u]} for u in DIRECT_USERS),
+                {"rules": ["hub-link"], "subjects": ["hub-link"]}]
+    return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
+
+
 def security_options(cfg: Config, *, role: str, user: str, password: str) -> list[tuple[str, str]]:
     """zenoh config ``(key, JSON text)`` pairs for one process: its credentials, for the
     hub (``zenoh.hub``) also the dictionary and the rules, and TLS when enabled."""
@@ -141,9 +168,14 @@ def security_options(cfg: Config, *, role: str, user: str, password: str) -> lis
         usrpwd: dict[str, str] = {"user": user, "password": password} if user else {}
         if hub and sec.dictionary_file:
             usrpwd["dictionary_file"] = str(pathlib.Path(sec.dictionary_file).resolve())
+        direct = role == "gcs" and not hub and bool(cfg.zenoh.direct_endpoints) and bool(sec.direct_dictionary_file)
+        if direct:  # the GCS checks who connects to its direct endpoints
+            usrpwd["dictionary_file"] = str(pathlib.Path(sec.direct_dictionary_file).resolve())
         out.append(("transport/auth/usrpwd", json.dumps(usrpwd)))
         if hub and sec.dictionary_file and sec.access_control:
             out.append(("access_control", json.dumps(access_control(cfg))))
+        elif direct and sec.access_control:
+            out.append(("access_control", json.dumps(direct_access_control(cfg))))
     tls = sec.tls
     if tls.enabled:
         for key in ("root_ca_certificate", "listen_certificate", "listen_private_key",
@@ -186,6 +218,12 @@ def provision_run_credentials(cfg: Config, out_dir: str | pathlib.Path, *, hub: 
         lines.append(f"{user}:{pw}\n")
     dictionary = zdir / "dictionary.txt"
     _write_secret(dictionary, "".join(lines))
+    direct_dictionary = ""
+    if hub == "supervisor":
+        # The mocap and the UGV also connect straight to the GCS (zenoh.direct_endpoints):
+        # a pose and a drive command take one hop, not two through the hub (issue 12).
+        direct_dictionary = str(zdir / "direct_dictionary.txt")
+        _write_secret(pathlib.Path(direct_dictionary), "".join(l for l in lines if l.split(":", 1)[0] in DIRECT_USERS))
     d = config_to_dict(cfg)
     z = d["zenoh"]
     # An outside router routes for its clients; a tandem hub needs every process to be
@@ -196,4 +234,15 @@ def provision_run_credentials(cfg: Config, out_dir: str | pathlib.Path, *, hub: 
     z["security"]["mode"] = "usrpwd"
     z["security"]["credentials_dir"] = str(zdir)
     z["security"]["dictionary_file"] = str(dictionary)
+    z["security"]["direct_dictionary_file"] = direct_dictionary
+    z["direct_endpoints"] = [f"unixsock-stream/{_socket_path(zdir)}"] if direct_dictionary else []
     return config_from_dict(d, source="<run config>")
+
+
+def _socket_path(zdir: pathlib.Path) -> str:
+    """The GCS's direct socket in the run's zenoh/ folder (0700), or in the temporary
+    folder when that path is longer than a Unix socket's 108 bytes allow."""
+    p = zdir / "gcs.sock"
+    if len(str(p)) < 100:
+        return str(p)
+    return str(pathlib.Path(tempfile.gettempdir()) / f"tandem-{secrets.token_hex(6)}.sock")
