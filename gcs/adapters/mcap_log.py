@@ -44,8 +44,7 @@ import logging
 import math
 import os
 import pathlib
-import queue
-import threading
+from collections import deque
 from collections.abc import Sequence
 
 import msgspec
@@ -243,10 +242,12 @@ class McapLog:
     ``event(ev)`` per mission event; ``close()`` writes the summary and footer.
 
     ``background=True`` (the wall-clock GCS): the hooks only queue what they were given
-    (the cycle's objects are not mutated afterwards) and one writer thread encodes and
-    writes, in the time the loop spends waiting for the next frame; the cost on the
-    cycle is a queue put. ``False`` (``tandem simulate``): written in the call, so a run
-    stays deterministic and single-threaded.
+    (the cycle's objects are not mutated afterwards) and the owner's loop encodes and
+    writes them with :meth:`pump` in the time it waits for the next frame, one item at
+    a time, so the cost on the cycle is a deque append. No writer thread: a thread of
+    its own took the GIL whenever the loop released it (a sendto, a Zenoh put) and
+    the cycle waited for it back (issue 12). ``False`` (``tandem simulate``): written
+    in the call, so a run stays deterministic and single-threaded.
     """
 
     def __init__(self, path: str | pathlib.Path, cfg: Config, *, planned: Path | None = None,
@@ -287,12 +288,7 @@ class McapLog:
                               ("/path", "foxglove.SceneUpdate"), ("/scene", "foxglove.SceneUpdate"),
                               ("/tf", "foxglove.FrameTransforms")):
             self._channel(topic, schema)
-        self._q: queue.SimpleQueue | None = None
-        self._thread: threading.Thread | None = None
-        if background:
-            self._q = queue.SimpleQueue()
-            self._thread = threading.Thread(target=self._drain, name="mcap-writer", daemon=True)
-            self._thread.start()
+        self._q: deque | None = deque() if background else None
 
     # --- writer plumbing -----------------------------------------------------------
 
@@ -322,7 +318,7 @@ class McapLog:
         if self._closed:
             return
         if self._q is not None:
-            self._q.put((self._cycle, (t_s, samples, out, row)))
+            self._q.append((self._cycle, (t_s, samples, out, row)))
         else:
             self._guarded(self._cycle, (t_s, samples, out, row))
 
@@ -330,9 +326,25 @@ class McapLog:
         if self._closed:
             return
         if self._q is not None:
-            self._q.put((self._event, (ev,)))
+            self._q.append((self._event, (ev,)))
         else:
             self._guarded(self._event, (ev,))
+
+    @property
+    def pending(self) -> int:
+        """Items queued by the hooks and not yet written (``background=True``)."""
+        return len(self._q) if self._q is not None else 0
+
+    def pump(self, max_items: int = 1) -> int:
+        """Write up to ``max_items`` queued items (oldest first); returns how many. The
+        owner calls it when it has nothing more urgent to do; an item is one cycle's
+        messages (~0.1 ms), so a frame arriving meanwhile waits at most that long."""
+        q = self._q
+        n = 0
+        while q and n < max_items:
+            self._guarded(*q.popleft())
+            n += 1
+        return n
 
     def _guarded(self, fn, args) -> None:
         try:
@@ -341,14 +353,6 @@ class McapLog:
             self.errors += 1
             if self.errors <= 3:
                 log.exception("run.mcap: an item could not be written")
-
-    def _drain(self) -> None:
-        q = self._q
-        while True:
-            item = q.get()
-            if item is None:
-                return
-            self._guarded(*item)
 
     def _cycle(self, t_s: float, samples, out, row: dict | None) -> None:
         t_ns = int(round(t_s * 1e9))
@@ -407,7 +411,7 @@ class McapLog:
         self._put("/events", t_ns, _clean(event_row(ev.t_s, ev.kind, ev.data)))
 
     def flush(self) -> None:
-        """Close the open chunk and put it on disk (one write); the writer's own thread only."""
+        """Close the open chunk and put it on disk (one write)."""
         self._w.flush()
 
     def close(self) -> None:
@@ -416,17 +420,12 @@ class McapLog:
             return
         self._closed = True
         try:
-            if self._thread is not None:
-                self._q.put(None)
-                self._thread.join(timeout=10.0)
-                if self._thread.is_alive():
-                    log.error("run.mcap: writer thread did not finish within 10 s")
-                    return  # never write from two threads; what was flushed stays readable
+            if self._q is not None:
+                self.pump(len(self._q))
             self._file.final = True
             self._w.finish()
         finally:
-            if self._thread is None or not self._thread.is_alive():
-                self._file.close()
+            self._file.close()
 
     def __enter__(self) -> McapLog:
         return self

@@ -234,11 +234,15 @@ class Gcs:
                             trigger_ns = gate.due(now_ns)
                             if trigger_ns is not None or force.is_set():
                                 break
+                            if _pump_one(run_logs):
+                                continue  # run.mcap is written here, while no frame is due
                             wake.wait(gate.timeout_s(now_ns))
                             wake.clear()
                         samples = gate.take(now_ns)
                         arrival = {id(p): a for p, a in zip(samples, gate.arrivals)}
                     else:
+                        for lg in run_logs:
+                            lg.pump(lg.pending)
                         trigger_ns = loop.wait(force)
                         samples = []
                         arrival = {}
@@ -489,6 +493,16 @@ class Gcs:
         self.viewer = Viewer(self.cfg, self.station)
         rec.event(time.monotonic(), "viewer", {"url": self.viewer.url})
         print(f"viewer: {self.viewer.url}", flush=True)
+
+
+def _pump_one(loggers) -> bool:
+    """Write one queued item of a background run log (run.mcap); False when none waits.
+    The loop calls it between frames: the log's encoding and writing never runs beside
+    a cycle (a writer thread did, and took the GIL each time the cycle released it)."""
+    for lg in loggers:
+        if lg.pump(1):
+            return True
+    return False
 
 
 def cmd_gcs(args: argparse.Namespace) -> int:

@@ -80,3 +80,27 @@ def test_an_item_that_fails_is_counted_not_raised(tmp_path):
     log.close()  # idempotent
     counts, _, _ = _read(tmp_path / "run.mcap")
     assert counts == Counter({"/path": 1})
+
+
+def test_background_hooks_only_queue_and_the_owner_pumps_them(tmp_path):
+    """The wall-clock GCS's mode: a hook is a deque append (no writer thread to take the
+    GIL while the cycle runs); the loop writes items with pump() between frames, and
+    close() writes what is left."""
+    import threading
+    from types import SimpleNamespace as NS
+
+    threads = threading.active_count()
+    log = McapLog(tmp_path / "run.mcap", load_config(), background=True)
+    assert threading.active_count() == threads
+    sp = NS(roll_rad=0.01, pitch_rad=-0.02, yaw_rad=0.3, thrust=0.5)
+    out = NS(phase="cooperative", drive=NS(speed_mps=0.4, steer_rad=0.1), ugv_s_ref_m=1.0,
+             followers={"uav1": NS(setpoint=sp, reference=NS(position_m=(1.0, 2.0, 1.0)))})
+    for i in range(5):
+        log.cycle(1.0 + 0.01 * i, [], out, {"est": {}, "truth": {}})
+    assert log.pending == 5 and log.messages == 0  # nothing encoded in the hooks
+    assert log.pump(2) == 2 and log.pending == 3 and log.messages > 0
+    log.close()
+    assert log.pending == 0 and log.errors == 0
+    counts, _, msgs = _read(tmp_path / "run.mcap")
+    assert counts["/drive"] == 5 and counts["/setpoint/uav1"] == 5
+    assert msgs["/drive"][0] == {"speed_mps": 0.4, "steer_rad": 0.1, "s_ref_m": 1.0}

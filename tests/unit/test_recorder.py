@@ -123,3 +123,23 @@ def test_default_run_dir_never_reuses_a_folder(tmp_path):
     a.mkdir()
     b = default_run_dir(tmp_path)
     assert b != a and not b.exists() and b.parent == tmp_path
+
+
+def test_dumps_writes_what_json_would_with_nan_and_infinity_as_null():
+    """dumps (every telemetry row, every event) goes through msgspec for speed; what it
+    writes must read back as the json module's output of the cleaned object."""
+    import json
+    import math
+
+    import numpy as np
+
+    from gcs.adapters.recorder import _clean, dumps
+
+    row = {"t_s": 1.25, "est": {"uav1": [0.1, -2e-7, 1e300, float("nan")]}, "drive": (0.4, -math.inf),
+           "np": np.float64(0.5), "n32": np.float32(np.nan), "i": np.int64(7), "s": "caf\u00e9", "ok": True,
+           "none": None, 1.5: "float key"}
+    text = dumps(row)
+    assert json.loads(text) == json.loads(json.dumps(_clean({k: (v.item() if hasattr(v, "item") else v)
+                                                              for k, v in row.items()})))
+    assert json.loads(text)["est"]["uav1"][3] is None and json.loads(text)["drive"] == [0.4, None]
+    assert dumps({"a": [1, 2.5]}) == '{"a":[1,2.5]}'  # compact, one line
