@@ -29,6 +29,7 @@ TARGETS = {
     "simulate_realtime_factor": (">=", 50.0),
     "lmi_synthesis_s.cold": ("<=", 0.5),
     "stack_cpu_percent.no_viewer": ("<=", 60.0),
+    "gcs_loop_us.mcap_p99_ratio": ("<=", 1.10),
 }
 
 
@@ -188,6 +189,11 @@ def format_report(doc: dict) -> str:
                 continue
             d = doc["gcs_loop_us"][k]
             lines.append(f"{'gcs_loop_us (' + label + ')':<32}{d['p50']:>12.1f}  p50, p99 {d['p99']:.1f} us")
+        r = doc["gcs_loop_us"].get("mcap_p99_ratio")
+        if isinstance(r, float) and math.isfinite(r):
+            op, bound = TARGETS["gcs_loop_us.mcap_p99_ratio"]
+            lines.append(f"{'gcs_loop_us.mcap_p99_ratio':<32}{r:>12.3f}  {op} {bound:g} (p99 with run.mcap / without)  "
+                         + ("ok" if r <= bound else "MISSED"))
         by = doc["mocap_to_setpoint_ms"].get("by_vehicle", {})
         for k, d in by.items():
             lines.append(f"{'mocap_to_setpoint_ms ' + k:<32}{d['p50']:>12.3f}  p50, p99 {d['p99']:.3f} ms ({d['samples']} samples)")

@@ -11,6 +11,7 @@
 from __future__ import annotations
 
 import bisect
+import math
 import os
 import pathlib
 import statistics
@@ -225,8 +226,14 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
             "viewer": _median_of(loop_v),
             # no_viewer is with run.mcap; this is the same run with TANDEM_MCAP=0.
             "no_viewer_mcap_off": _median_of(loop_off),
+            # What recording run.mcap costs the loop (issue 13: under 10 % more).
+            "mcap_p99_ratio": _ratio(_median_of(loop_nv)["p99"], _median_of(loop_off)["p99"]),
         },
     }
+
+
+def _ratio(a: float, b: float) -> float:
+    return a / b if b > 0 and math.isfinite(a) and math.isfinite(b) else float("nan")
 
 
 def _gcs_loop(run: pathlib.Path) -> dict:

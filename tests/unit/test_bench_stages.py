@@ -35,3 +35,25 @@ def test_a_setpoint_the_uav_never_received_counts_in_no_stage():
     tr = _trace()
     tr["uav1"] = [["sp", 9, 101 * MS + 800_000]]
     assert all(not v for v in stages_ms(tr, uav="uav1").values())
+
+
+def _doc(p99_on: float, p99_off: float) -> dict:
+    from gcs.processes.bench_stack import _ratio
+
+    loop = {"no_viewer": {"p50": 400.0, "p99": p99_on}, "no_viewer_mcap_off": {"p50": 400.0, "p99": p99_off},
+            "viewer": {"p50": float("nan"), "p99": float("nan")}, "mcap_p99_ratio": _ratio(p99_on, p99_off)}
+    return {"machine": "m", "gcs_cycle_us": {"p50": 50.0, "p99": 150.0},
+            "mocap_to_setpoint_ms": {"p50": 0.6, "p99": 2.0}, "simulate_realtime_factor": 60.0,
+            "lmi_synthesis_s": {"cold": 0.2, "warm": 0.1}, "stack_cpu_percent": {"no_viewer": 40.0, "viewer": 50.0},
+            "gcs_loop_us": loop, "scale": []}
+
+
+def test_the_report_judges_what_run_mcap_costs_the_loop_p99():
+    from gcs.processes.bench import format_report
+
+    line = next(x for x in format_report(_doc(1050.0, 1000.0)).splitlines() if "mcap_p99_ratio" in x)
+    assert "1.050" in line and line.endswith("ok")
+    line = next(x for x in format_report(_doc(1200.0, 1000.0)).splitlines() if "mcap_p99_ratio" in x)
+    assert "1.200" in line and line.endswith("MISSED")
+    # No run without run.mcap (a figure missing): no verdict rather than a wrong one.
+    assert "mcap_p99_ratio" not in format_report(_doc(1200.0, float("nan")))
