@@ -65,6 +65,11 @@ def resolve_ports(cfg: Config, *, keep_viewer_port: bool = False) -> Config:
         d["zenoh"]["node_listen"] = ["tcp/127.0.0.1:0"]
     for f in d["team"]["followers"]:
         f["mavlink"] = f"udp:127.0.0.1:{free_port('udp')}"
+    # The simulated car's own endpoint for [ugv] link = ros2 / mavlink (docs/ugv_links.md).
+    if cfg.ugv.link == "ros2":
+        d["ugv"]["ros2"]["router"] = f"tcp/127.0.0.1:{free_port('tcp')}"
+    elif cfg.ugv.link == "mavlink":
+        d["ugv"]["mavlink"]["url"] = f"udp:127.0.0.1:{free_port('udp')}"
     if not keep_viewer_port and d["viewer"]["host"] in ("127.0.0.1", "localhost", "::1") and d["viewer"]["port"] == 8080:
         # The default port may be taken (another run, a notebook): pick a free one; a
         # port the user chose is kept.
