@@ -160,23 +160,29 @@ def test_ros2_link_speaks_rmw_zenoh_to_an_independent_implementation(router, sdk
     assert st.alive is False and math.isnan(st.speed_mps)
 
 
-def test_simulated_ros2_car_drives_publishes_odometry_and_stops_on_silence(tmp_path, stack):
-    cfg = resolve_ports(load_config(overrides={"ugv": {"link": "ros2"}}))
+@pytest.mark.parametrize("msg, odom_topic", [("twist", "/odom"), ("ackermann", "")])
+def test_simulated_ros2_car_drives_and_stops_on_silence(tmp_path, stack, msg, odom_topic):
+    cfg = resolve_ports(load_config(overrides={"ugv": {"link": "ros2", "ros2": {"msg": msg, "odom_topic": odom_topic}}}))
     path = save_config(cfg, tmp_path / "config.toml")
     with Bus(zenoh_settings(cfg, role="gcs"), deployment=cfg.deployment.name, node="test") as bus:
         state = bus.subscribe(bus.keys.ugv_state(cfg.ugv.name), UgvState, depth=64)
         start_ugv(stack, cfg, path)
         link = Ros2UgvLink(cfg)
         try:
-            wait_until(lambda: link.ugv_status(time.monotonic_ns()).alive, 15.0, "the car's odometry")
+            # Alive by its odometry, or (without) by its subscription in the ROS graph.
+            wait_until(lambda: link.ugv_status(time.monotonic_ns()).alive, 15.0, "the car")
             t0 = time.monotonic()
             while time.monotonic() - t0 < 2.0:  # the GCS's 50 Hz stream
-                link.send_drive(time.monotonic_ns(), DriveCommand(0.5, 0.0))
+                link.send_drive(time.monotonic_ns(), DriveCommand(0.5, 0.2))
                 time.sleep(0.02)
             st = link.ugv_status(time.monotonic_ns())
-            assert st.alive and st.speed_mps > 0.3  # the odometry reports the car's own speed
+            if odom_topic:
+                assert st.alive and st.speed_mps > 0.3  # the odometry reports the car's own speed
+            else:
+                assert st.alive and math.isnan(st.speed_mps)  # unknown: the station uses mocap's
             moving = [s for s in state.drain() if s.mode == "drive"]
             assert moving and moving[-1].command_counts["accepted"] > 50
+            assert abs(moving[-1].steer_rad - 0.2) < 0.02  # the steering, through either message
             time.sleep(1.5)  # silence: the car's deadman (command_valid_for_ms from arrival)
             after = state.drain()
             assert after and after[-1].mode == "stopped" and abs(after[-1].speed_mps) < 0.02

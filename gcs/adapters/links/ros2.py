@@ -31,9 +31,11 @@ import math
 import secrets
 import struct
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
 import zenoh
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -175,9 +177,7 @@ def odometry_message(*, t_unix_ns: int, x_m: float, y_m: float, yaw_rad: float, 
     header = T["std_msgs/msg/Header"](stamp=_stamp(s, t_unix_ns), frame_id=frame_id)
     q = T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=math.sin(yaw_rad / 2), w=math.cos(yaw_rad / 2))
     pose = T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=x_m, y=y_m, z=0.0), orientation=q)
-    import numpy as np  # the covariances are float64[36]
-
-    zero36 = np.zeros(36, dtype=np.float64)
+    zero36 = np.zeros(36, dtype=np.float64)  # covariance unknown (REP-103 allows zeros)
     V = T["geometry_msgs/msg/Vector3"]
     twist = T["geometry_msgs/msg/Twist"](linear=V(x=speed_mps, y=0.0, z=0.0), angular=V(x=0.0, y=0.0, z=yaw_rate_radps))
     return T[ODOMETRY](
@@ -219,8 +219,6 @@ class _Queue:
     arrival time on this host's monotonic clock."""
 
     def __init__(self, depth: int) -> None:
-        from collections import deque
-
         self._q: deque = deque(maxlen=depth)
 
     def __call__(self, sample: zenoh.Sample) -> None:
