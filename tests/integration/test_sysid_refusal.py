@@ -28,7 +28,8 @@ class Peer:
     at ``hz``, from its own sequence counter, on its own thread."""
 
     def __init__(self, sysid: int, *, gcs_address: tuple[str, int] | None = None, bind_port: int = 0,
-                 hz: float = 50.0, autopilot: int = mav2.MAV_AUTOPILOT_PX4) -> None:
+                 hz: float = 50.0, autopilot: int = mav2.MAV_AUTOPILOT_PX4,
+                 vehicle_type: int = mav2.MAV_TYPE_QUADROTOR) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", bind_port))
         self.sock.settimeout(0.01)
@@ -37,7 +38,9 @@ class Peer:
         self.gcs = gcs_address
         self.period_s = 1.0 / hz
         self.autopilot = autopilot
+        self.vehicle_type = vehicle_type
         self.heard: list[str] = []
+        self.params_heard: list[str] = []  # param_id of every PARAM_REQUEST_READ / PARAM_SET
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, daemon=True)
 
@@ -64,13 +67,15 @@ class Peer:
                 self.gcs = self.gcs or addr
                 for m in self.mav.parse_buffer(data) or ():
                     self.heard.append(m.get_type())
+                    if m.get_type() in ("PARAM_REQUEST_READ", "PARAM_SET"):
+                        self.params_heard.append(m.param_id)
             except (TimeoutError, BlockingIOError):
                 pass
             now = time.monotonic()
             if now >= next_s:
                 next_s += self.period_s
                 if n % 10 == 0:
-                    self._send(self.mav.heartbeat_encode(mav2.MAV_TYPE_QUADROTOR, self.autopilot, 0, 0, 3))
+                    self._send(self.mav.heartbeat_encode(self.vehicle_type, self.autopilot, 0, 0, 3))
                 self._send(self.mav.attitude_encode(int(now * 1e3) & 0xFFFFFFFF, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
                 n += 1
 
@@ -129,3 +134,18 @@ def test_tandem_gcs_refuses_a_wrong_sysid_and_exits(tmp_path, write_config, reap
     line = next(ln for ln in stdout.splitlines() if ln.startswith("gcs: refused:"))
     assert "answers as sysid 3" in line and "configured sysid 1" in line
     assert "COMMAND_LONG" not in peer.heard  # never asked to arm or change mode
+
+
+@pytest.mark.parametrize("vehicle_type, touched", [(mav2.MAV_TYPE_QUADROTOR, True), (mav2.MAV_TYPE_GROUND_ROVER, False)])
+def test_guid_options_is_set_up_on_an_arducopter_only(vehicle_type, touched):
+    # GUID_OPTIONS bit 3 (thrust is thrust) is ArduCopter's; on ArduPilot Rover, which the
+    # same link drives as a MAVLink UGV, that bit is another option and must be left alone.
+    with Peer(sysid=1, autopilot=mav2.MAV_AUTOPILOT_ARDUPILOTMEGA, vehicle_type=vehicle_type) as peer:
+        with MavlinkLink(f"udp:127.0.0.1:{peer.port}", target_system=1, name="v1") as link:
+            assert wait_until(lambda: link.status().connected, 5.0, "the vehicle")
+            if touched:
+                wait_until(lambda: "GUID_OPTIONS" in peer.params_heard, 5.0, "GUID_OPTIONS read on a copter")
+            else:
+                time.sleep(2.0)  # the setup runs every tick; two seconds is many chances
+                assert "GUID_OPTIONS" not in peer.params_heard
+            assert "SET_GPS_GLOBAL_ORIGIN" in peer.heard  # the EKF origin is for both

@@ -82,6 +82,12 @@ _HEARTBEAT_PERIOD_NS = 1_000_000_000
 _SETUP_PERIOD_NS = 1_000_000_000
 """ArduPilot setup (EKF origin, GUID_OPTIONS): how often an unanswered step is retried."""
 GUID_OPTIONS_THRUST_AS_THRUST = 1 << 3
+_MULTIROTOR_TYPES = frozenset((
+    mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_TYPE_HEXAROTOR, mavlink2.MAV_TYPE_OCTOROTOR,
+    mavlink2.MAV_TYPE_TRICOPTER, mavlink2.MAV_TYPE_COAXIAL, mavlink2.MAV_TYPE_HELICOPTER,
+    mavlink2.MAV_TYPE_DECAROTOR, mavlink2.MAV_TYPE_DODECAROTOR,
+))
+"""ArduCopter's vehicle types (HEARTBEAT.type): the only ones GUID_OPTIONS bit 3 is set on."""
 """ArduCopter GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET's thrust is thrust (not a climb rate)."""
 
 
@@ -391,7 +397,9 @@ class MavlinkLink:
         if not self.origin_confirmed and now >= self._next_origin_ns:
             self._next_origin_ns = now + _SETUP_PERIOD_NS
             self._send_origin()
-        if not self.thrust_is_thrust:
+        # GUID_OPTIONS bit 3 is ArduCopter's meaning only: on ArduPilot Rover (a MAVLink
+        # UGV behind this same link) the bit is another option, so never touch it there.
+        if not self.thrust_is_thrust and self._vehicle_type in _MULTIROTOR_TYPES:
             h = self._guid_handle
             if h is None and now >= self._next_guid_ns:
                 self._guid_handle = self.get_param("GUID_OPTIONS")
