@@ -494,31 +494,15 @@ class Quadrotor:
 
         # Commands: non-finite -> idle (never propagate NaN), then clip to the motor range.
         u1, u2, u3, u4 = motor_cmd_radps
-        bad = 0
-        if _isfinite(u1):
+        ex, ey, ez = wind_mps
+        if _isfinite(u1 + u2 + u3 + u4 + ex + ey + ez):
+            # Every input finite (the sum of any non-finite one is not): clip only.
             u1 = w_min if u1 < w_min else (w_max if u1 > w_max else float(u1))
-        else:
-            u1, bad = w_min, bad + 1
-        if _isfinite(u2):
             u2 = w_min if u2 < w_min else (w_max if u2 > w_max else float(u2))
-        else:
-            u2, bad = w_min, bad + 1
-        if _isfinite(u3):
             u3 = w_min if u3 < w_min else (w_max if u3 > w_max else float(u3))
-        else:
-            u3, bad = w_min, bad + 1
-        if _isfinite(u4):
             u4 = w_min if u4 < w_min else (w_max if u4 > w_max else float(u4))
         else:
-            u4, bad = w_min, bad + 1
-        ex, ey, ez = wind_mps
-        if not (_isfinite(ex) and _isfinite(ey) and _isfinite(ez)):
-            bad += (not _isfinite(ex)) + (not _isfinite(ey)) + (not _isfinite(ez))
-            ex = ex if _isfinite(ex) else 0.0
-            ey = ey if _isfinite(ey) else 0.0
-            ez = ez if _isfinite(ez) else 0.0
-        if bad:
-            self.nonfinite_inputs += bad
+            u1, u2, u3, u4, ex, ey, ez = self._sanitise(w_min, w_max, u1, u2, u3, u4, ex, ey, ez)
         self._wind = (ex, ey, ez)
 
         # Exact motor lag at the RK4 stage times t, t + h/2, t + h.
@@ -649,6 +633,34 @@ class Quadrotor:
         self._wy = q + h6 * (a1q + 2.0 * (a2q + a3q) + a4q)
         self._wz = r + h6 * (a1r + 2.0 * (a2r + a3r) + a4r)
 
+
+    def _sanitise(self, w_min, w_max, u1, u2, u3, u4, ex, ey, ez):
+        """Non-finite commands -> idle, non-finite wind -> 0 (counted), then the clip."""
+        bad = 0
+        if _isfinite(u1):
+            u1 = w_min if u1 < w_min else (w_max if u1 > w_max else float(u1))
+        else:
+            u1, bad = w_min, bad + 1
+        if _isfinite(u2):
+            u2 = w_min if u2 < w_min else (w_max if u2 > w_max else float(u2))
+        else:
+            u2, bad = w_min, bad + 1
+        if _isfinite(u3):
+            u3 = w_min if u3 < w_min else (w_max if u3 > w_max else float(u3))
+        else:
+            u3, bad = w_min, bad + 1
+        if _isfinite(u4):
+            u4 = w_min if u4 < w_min else (w_max if u4 > w_max else float(u4))
+        else:
+            u4, bad = w_min, bad + 1
+        if not (_isfinite(ex) and _isfinite(ey) and _isfinite(ez)):
+            bad += (not _isfinite(ex)) + (not _isfinite(ey)) + (not _isfinite(ez))
+            ex = ex if _isfinite(ex) else 0.0
+            ey = ey if _isfinite(ey) else 0.0
+            ez = ez if _isfinite(ez) else 0.0
+        if bad:
+            self.nonfinite_inputs += bad
+        return u1, u2, u3, u4, ex, ey, ez
 
 def _rigid_body_derivative(
     k: tuple[float, ...],
