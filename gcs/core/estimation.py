@@ -242,11 +242,10 @@ class BodyEstimator:
             return self._reject("rejected_late", arrival)
         n = math.sqrt(n2)
         roll, pitch, yaw = euler_from_quat((qw / n, qx / n, qy / n, qz / n))
-        cand = _Candidate(t_exposure_s, arrival, seq, pos, (roll, pitch, yaw))
         if self._t is None:
             # Nothing known yet: the first plausible sample is all there is. (A wrong
             # first sample is left through re-acquisition as the true ones keep coming.)
-            self._reset(cand, (0.0, 0.0, 0.0))
+            self._reset(_Candidate(t_exposure_s, arrival, seq, pos, (roll, pitch, yaw)), (0.0, 0.0, 0.0))
             self.counters["accepted"] += 1
             return True
         dt = t_exposure_s - self._t
@@ -269,6 +268,7 @@ class BodyEstimator:
             or _dist(pos, self._raw) > p.max_speed_mps * dt + p.gate_m
         )
         if restart or jumped:
+            cand = _Candidate(t_exposure_s, arrival, seq, pos, (roll, pitch, yaw))
             if self._reacquire(cand, [xp0, xp1, xp2], dt):
                 return True
             return self._reject("rejected_seq" if restart and not jumped else "rejected_jump", arrival)
