@@ -50,7 +50,11 @@ _PARTIAL_FRAME_WAIT_NS = 2_000_000
 # After done/aborted the loop runs this much longer so the last disarm acks arrive.
 _LINGER_S = 0.5
 _STATUS_HZ = 5.0
-_VIEWER_SWITCH_INTERVAL_S = 0.0005
+# The GIL switch interval for the whole run. The loop writes run.mcap between frames
+# and each MAVLink reader parses in Python; a mocap sample's Zenoh callback (and then
+# the woken loop) waits for the GIL up to this long when one of them holds it, not
+# CPython's default 5 ms. 5 interleaved tandem-run pairs, 5 ms vs 0.5 ms (issue 12).
+_SWITCH_INTERVAL_S = 0.0005
 
 
 @dataclass
@@ -170,6 +174,8 @@ class Gcs:
         t = time.monotonic()
         driver: StationDriver | None = None
         run_logs: list = []  # run.mcap (gcs.adapters.mcap_log), closed in the finally
+        old_switch_s = sys.getswitchinterval()
+        sys.setswitchinterval(min(old_switch_s, _SWITCH_INTERVAL_S))
         try:
             # With [mocap.source] backend = "motioncapture": tandem mocap-bridge as a
             # restarted child, inside the session it publishes to (stopped before it closes).
@@ -348,6 +354,7 @@ class Gcs:
                     rec.event(t, "stopped", {"reason": mission.shutdown_reason})
                 time.sleep(0.05)  # let the last commands leave before the sockets close
         finally:
+            sys.setswitchinterval(old_switch_s)
             trace.close()
             for link in links.values():
                 link.close()
@@ -486,10 +493,6 @@ class Gcs:
             from gcs.adapters.viewer import Viewer
         except ImportError:
             return
-        # The viewer's thread holds the GIL for a millisecond or so per render; at
-        # CPython's default 5 ms switch interval a cycle woken meanwhile waits up to
-        # that long. A shorter interval bounds the wait.
-        sys.setswitchinterval(_VIEWER_SWITCH_INTERVAL_S)
         self.viewer = Viewer(self.cfg, self.station)
         rec.event(time.monotonic(), "viewer", {"url": self.viewer.url})
         print(f"viewer: {self.viewer.url}", flush=True)
