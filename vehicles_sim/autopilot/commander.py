@@ -372,7 +372,7 @@ class Autopilot(FlightControl):
             except ValueError:
                 self.setpoints_rejected += 1
                 return False
-            sp = dataclasses.replace(sp, quaternion_wxyz=q)
+            sp = AttitudeSetpoint(q, sp.body_rates_radps, sp.thrust)  # replace() costs 5x, per setpoint
         elif all(r is None for r in rates):
             if sp.thrust is None:
                 self.setpoints_rejected += 1  # everything ignored: nothing to fly
