@@ -259,6 +259,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="endpoint to listen on, e.g. tcp/0.0.0.0:7447 (default: [zenoh] gcs_listen)")
     p.add_argument("--out", type=pathlib.Path, default=None,
                    help="folder for the clients' config.toml and credentials (default runs/router/<timestamp>)")
+    p.add_argument("--insecure", action="store_true",
+                   help="allow a non-loopback --listen with [zenoh.security] mode = \"none\" (no authentication)")
     p.set_defaults(func=cmd_router)
     return parser
 

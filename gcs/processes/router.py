@@ -9,7 +9,9 @@ SIGTERM.
 It is the hub of its network (:mod:`gcs.adapters.zenoh_security`): with ``[zenoh.security]
 mode = "per_run"`` it writes fresh credentials into ``DIR/zenoh/`` and checks every
 client against them, enforcing the same put rules by username as ``tandem run``'s hub;
-with ``usrpwd`` it uses the lab's files; with ``none`` it checks nothing. Either way it
+with ``usrpwd`` it uses the lab's files; with ``none`` it checks nothing, so it refuses
+(exit 2, one line) to listen anywhere but loopback unless ``--insecure`` is given: an
+unauthenticated router on the lab's network lets anyone publish drive commands. Either way it
 writes ``DIR/config.toml``, the config every tandem process then uses: ``hub =
 "router"``, ``mode = "client"``, ``connect`` at this router (a wildcard listen address
 is written as 127.0.0.1: on another host, put the router's address there).
@@ -17,6 +19,7 @@ is written as 127.0.0.1: on another host, put the router's address there).
 
 from __future__ import annotations
 
+import ipaddress
 import pathlib
 import sys
 import threading
@@ -31,6 +34,21 @@ def _connect_endpoint(listen: str) -> str:
     if host in ("0.0.0.0", "[::]", ""):
         host = "127.0.0.1"
     return f"{proto}/{host}:{port}"
+
+
+def is_loopback_endpoint(endpoint: str) -> bool:
+    """True when a Zenoh endpoint (``tcp/127.0.0.1:7447``, ``udp/[::1]:7447``) listens on
+    loopback only; a wildcard, a hostname other than localhost, or an interface address
+    is not."""
+    _, _, addr = endpoint.partition("/")
+    addr = addr.split("#", 1)[0]  # zenoh endpoint options (#iface=...) are not the host
+    host = addr.rpartition(":")[0].strip("[]")
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
 
 
 def client_config(cfg: Config, listen: list[str], out_dir: pathlib.Path) -> Config:
@@ -53,12 +71,19 @@ def client_config(cfg: Config, listen: list[str], out_dir: pathlib.Path) -> Conf
 
 
 def serve(cfg: Config, *, listen: list[str], out_dir: pathlib.Path, stop: threading.Event,
-          on_ready=None) -> int:
-    """Run the router until ``stop`` is set; returns the exit status."""
+          on_ready=None, insecure: bool = False) -> int:
+    """Run the router until ``stop`` is set; returns the exit status (2: refused to
+    listen unauthenticated beyond loopback without ``insecure``, or cannot listen)."""
     import zenoh
 
     from gcs.adapters.bus import router_settings
 
+    exposed = [e for e in listen if not is_loopback_endpoint(e)]
+    if cfg.zenoh.security.mode == "none" and exposed and not insecure:
+        print(f"tandem router: refusing to listen on {', '.join(exposed)} with [zenoh.security] mode = \"none\" "
+              "(anyone on that network could command the vehicles): listen on 127.0.0.1, use mode = "
+              "\"per_run\" or \"usrpwd\", or pass --insecure", file=sys.stderr, flush=True)
+        return 2
     out_dir.mkdir(parents=True, exist_ok=True)
     clients = client_config(cfg, listen, out_dir)
     path = save_config(clients, out_dir / "config.toml")
@@ -88,4 +113,5 @@ def cmd_router(args) -> int:
     cfg = load_config(args.config)
     listen = [args.listen] if args.listen else list(cfg.zenoh.gcs_listen)
     out = args.out or default_run_dir("runs/router")
-    return serve(cfg, listen=listen, out_dir=out, stop=install_stop_signals())
+    return serve(cfg, listen=listen, out_dir=out, stop=install_stop_signals(),
+                 insecure=getattr(args, "insecure", False))

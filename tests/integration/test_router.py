@@ -69,3 +69,40 @@ def test_run_completes_with_every_node_a_client_of_tandem_router(tmp_path, reape
     assert router.returncode == 0
     time.sleep(0.5)
     assert processes_mentioning(str(out)) == [] and processes_mentioning(str(router_dir)) == []
+
+
+@pytest.mark.parametrize("endpoint, loopback", [
+    ("tcp/127.0.0.1:7447", True), ("udp/[::1]:7447", True), ("tcp/localhost:7447", True),
+    ("tcp/0.0.0.0:7447", False), ("tcp/[::]:7447", False), ("tcp/192.168.1.10:7447", False),
+    ("tcp/lab-router:7447", False),
+])
+def test_loopback_endpoints_are_told_apart(endpoint, loopback):
+    from gcs.processes.router import is_loopback_endpoint
+
+    assert is_loopback_endpoint(endpoint) is loopback
+
+
+def test_an_unauthenticated_router_beyond_loopback_is_refused(tmp_path, write_config, reaper):
+    _, path = write_config({"zenoh": {"security": {"mode": "none", "access_control": False}}})
+    p = tandem("router", "--config", str(path), "--listen", f"tcp/0.0.0.0:{free_port()}", "--out", str(tmp_path / "r"))
+    reaper(p)
+    stdout, stderr = p.communicate(timeout=60)
+    assert p.returncode == 2, f"stdout:\n{stdout}\nstderr:\n{stderr}"
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1 and "refusing to listen on tcp/0.0.0.0" in lines[0] and "--insecure" in lines[0]
+    assert "router up" not in stdout
+
+
+def test_insecure_lets_an_unauthenticated_router_past_the_refusal(tmp_path, write_config):
+    # 192.0.2.1 (TEST-NET-1) is no address of this host: past the refusal, zenoh itself
+    # cannot listen there, so nothing binds beyond loopback in this test.
+    from gcs.processes.router import serve
+
+    cfg, _ = write_config({"zenoh": {"security": {"mode": "none", "access_control": False}}})
+    listen = [f"tcp/192.0.2.1:{free_port()}"]
+    stop = threading.Event()
+    stop.set()
+    assert serve(cfg, listen=listen, out_dir=tmp_path / "a", stop=stop) == 2
+    assert not (tmp_path / "a" / "config.toml").exists()  # refused before anything was written
+    assert serve(cfg, listen=listen, out_dir=tmp_path / "b", stop=stop, insecure=True) == 2
+    assert (tmp_path / "b" / "config.toml").exists()  # got as far as zenoh's own listen
