@@ -263,9 +263,11 @@ class BodyEstimator:
         x, v = self._x, self._v
         xp0, xp1, xp2 = x[0] + v[0] * dt, x[1] + v[1] * dt, x[2] + v[2] * dt
         r0, r1, r2 = px - xp0, py - xp1, pz - xp2
+        w0, w1, w2 = self._raw
         jumped = (
             math.sqrt(r0 * r0 + r1 * r1 + r2 * r2) > p.gate_m
-            or _dist(pos, self._raw) > p.max_speed_mps * dt + p.gate_m
+            # _dist(pos, self._raw), written out (every sample passes here)
+            or math.sqrt((px - w0) ** 2 + (py - w1) ** 2 + (pz - w2) ** 2) > p.max_speed_mps * dt + p.gate_m
         )
         if restart or jumped:
             cand = _Candidate(t_exposure_s, arrival, seq, pos, (roll, pitch, yaw))
@@ -276,9 +278,14 @@ class BodyEstimator:
             self._candidates = []
         a, b = p.position_gain, p.velocity_gain
         self._x = [xp0 + a * r0, xp1 + a * r1, xp2 + a * r2]
-        v = [v[0] + b * r0 / dt, v[1] + b * r1 / dt, v[2] + b * r2 / dt]
-        # The velocity gain over a tiny dt could kick the velocity: never beyond the body's.
-        self._v = _clamp_norm(v, p.max_speed_mps)
+        v0, v1, v2 = v[0] + b * r0 / dt, v[1] + b * r1 / dt, v[2] + b * r2 / dt
+        # The velocity gain over a tiny dt could kick the velocity: never beyond the body's
+        # (_clamp_norm, written out).
+        nv = math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+        if nv > p.max_speed_mps:
+            k = p.max_speed_mps / nv
+            v0, v1, v2 = v0 * k, v1 * k, v2 * k
+        self._v = [v0, v1, v2]
         yp = self._yaw + self._yaw_rate * dt
         ry = wrap_pi(yaw - yp)
         self._yaw = yp + a * ry

@@ -371,9 +371,11 @@ class Station:
         the plan, which is smooth where a mocap second derivative is not)."""
         if self._coop_t0 is None or self.mission.phase != Phase.COOPERATIVE:
             return 0.0
-        w = [(r.speed_mps * self.path.curvature_at(r.s_m)) for r in
-             (self.profile.reference_at(t_s - self._coop_t0 + h) for h in (-dt_s, dt_s))]
-        return (w[1] - w[0]) / (2.0 * dt_s)
+        t = t_s - self._coop_t0
+        s0, v0, _ = self.profile.motion_at(t - dt_s)
+        s1, v1, _ = self.profile.motion_at(t + dt_s)
+        curv = self.path.curvature_at
+        return (v1 * curv(s1) - v0 * curv(s0)) / (2.0 * dt_s)
 
     def _leader_feedforward(self, t_s: float) -> tuple[tuple[float, float], float]:
         """(planned acceleration, planned yaw acceleration) of the leader at ``t_s``: the

@@ -647,22 +647,24 @@ class SpeedProfile:
         """Time from rest at the start to rest at the end."""
         return self._tk[-1]
 
+    def motion_at(self, t_s: float) -> tuple[float, float, float]:
+        """(s_m, speed_mps, accel_mps2) of :meth:`reference_at` without the point and
+        heading (for callers that need only the motion along the path)."""
+        tk = self._tk
+        if not t_s > 0.0:  # also catches NaN: hold the start, the safe place to be
+            return 0.0, 0.0, 0.0
+        if t_s >= tk[-1]:
+            return self._sk[-1], 0.0, 0.0
+        k = bisect.bisect_right(tk, t_s) - 1
+        tau = t_s - tk[k]
+        a = self._ak[k]
+        v0 = self._vk[k]
+        v = v0 + a * tau
+        return self._sk[k] + v0 * tau + 0.5 * a * tau * tau, (0.0 if v < 0.0 else v), a
+
     def reference_at(self, t_s: float) -> Reference:
         """The reference at time t_s; at rest at the start before 0 and at the end after the duration."""
-        tk = self._tk
+        s, v, a = self.motion_at(t_s)
         path = self.path
-        if not t_s > 0.0:  # also catches NaN: hold the start, the safe place to be
-            s, v, a = 0.0, 0.0, 0.0
-        elif t_s >= tk[-1]:
-            s, v, a = self._sk[-1], 0.0, 0.0
-        else:
-            k = bisect.bisect_right(tk, t_s) - 1
-            tau = t_s - tk[k]
-            a = self._ak[k]
-            v0 = self._vk[k]
-            s = self._sk[k] + v0 * tau + 0.5 * a * tau * tau
-            v = v0 + a * tau
-            if v < 0.0:
-                v = 0.0
         x, y = path.point_at(s)
         return Reference(s, v, a, x, y, path.heading_at(s))
