@@ -32,7 +32,7 @@ from gcs.core.mission import Phase
 from gcs.core.station import Station
 from gcs.adapters.schemas import DriveCmd
 from gcs.processes.driver import PoseSample, StationDriver
-from vehicles_sim.autopilot.commander import MAIN_OFFBOARD, AttitudeSetpoint, LandedState, Nav, PositionSetpoint
+from vehicles_sim.autopilot.commander import MAIN_OFFBOARD, AttitudeSetpoint, Nav, PositionSetpoint
 from vehicles_sim.models.bicycle import BODY_HEIGHT_M as UGV_BODY_HEIGHT_M
 from vehicles_sim.models.mocap import MocapModel, MocapSample
 from vehicles_sim.params import mocap_params
@@ -50,13 +50,9 @@ class InProcessUav:
 
     def uav_status(self) -> UavStatus:
         ap = self.ap
-        return UavStatus(
-            connected=True,
-            armed=ap.armed,
-            offboard=ap.nav == Nav.OFFBOARD,
-            landed=ap.landed_state == LandedState.ON_GROUND,
-            mode=ap.nav.name,
-        )
+        nav = ap.nav
+        # ap.landed is what landed_state reports as ON_GROUND (EXTENDED_SYS_STATE).
+        return UavStatus(True, ap.armed, nav == Nav.OFFBOARD, ap.landed, nav.name)
 
     def send_attitude_target(self, target: AttitudeTarget) -> bool:
         q = quat_from_euler(target.roll_rad, target.pitch_rad, target.yaw_rad)
@@ -207,6 +203,7 @@ def simulate(
     expected_s = (1.0 + h / cfg.uav.takeoff_speed_mps + m.hover_s + m.join_s + m.settle_s
                   + station.profile.duration_s + m.stop_hold_s + h / cfg.uav.land_speed_mps + 2.0)
     next_progress = 0.0
+    uav_steps = [u.step for u in uavs.values()]
     k = 0
     try:
         while k <= timeout_steps:
@@ -253,8 +250,8 @@ def simulate(
                     break
             if k % n_ugv == 0:
                 ugv.step(int(round(t * 1e9)))
-            for u in uavs.values():
-                u.step()
+            for step in uav_steps:
+                step()
             k += 1
         metrics = driver.finish(sim_time_s=k * dt, wall_time_s=time.perf_counter() - wall0)
         counters = {
