@@ -10,10 +10,15 @@ proper rotation (+90 deg about x) that keeps x and puts z up. A body's orientati
 remapped by the same rotation on both sides (Motive defines a rigid body's axes to
 coincide with its world axes at creation), so a turn about Motive's up axis by psi is a
 yaw of psi in ENU.
+
+Bad poses: a rigid body whose position is not finite or whose quaternion cannot be
+normalised (zero, NaN, infinite) raises :class:`BadPose`; the bridge drops that body for
+that frame, counts it (:meth:`RateBook.drop`, a status warning) and keeps running.
 """
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Mapping, Sequence
 
@@ -26,16 +31,27 @@ _WINDOW_NS = 1_000_000_000
 """Rates are counted over the last second."""
 
 
+class BadPose(ValueError):
+    """A streamed pose that cannot be used: a non-finite position, or a quaternion that
+    cannot be normalised."""
+
+
 def pose_to_enu(position_m: Sequence[float], quaternion_wxyz: Sequence[float], up_axis: str) -> tuple[Vec3, Quat]:
     """One rigid body's pose as streamed (``up_axis`` "y" or "z") in ENU, quaternion
-    ``(w, x, y, z)`` normalised."""
+    ``(w, x, y, z)`` normalised. Raises :class:`BadPose` for a pose that cannot be used
+    (a NaN must never reach the estimator, nor an exception end the bridge)."""
+    if up_axis not in ("y", "z"):
+        raise ValueError(f"up_axis must be 'y' or 'z', got {up_axis!r}")
     p = (float(position_m[0]), float(position_m[1]), float(position_m[2]))
+    if not all(math.isfinite(c) for c in p):
+        raise BadPose(f"non-finite position {p!r}")
     q = tuple(float(c) for c in quaternion_wxyz)
-    if up_axis == "y":
-        return motive_yup_to_enu(p), quat_motive_yup_to_enu(q)
-    if up_axis == "z":
+    try:
+        if up_axis == "y":
+            return motive_yup_to_enu(p), quat_motive_yup_to_enu(q)
         return p, quat_normalize(q)
-    raise ValueError(f"up_axis must be 'y' or 'z', got {up_axis!r}")
+    except ValueError as exc:  # zero, NaN or infinite quaternion
+        raise BadPose(str(exc)) from None
 
 
 class RateBook:
@@ -43,9 +59,10 @@ class RateBook:
     over the last second; from them the figures of ``MocapBridgeStatus``.
 
     Step signature: ``frame(t_rx_ns, tracked)`` per frame, with ``tracked`` the vehicles
-    whose rigid body the frame carried mapped to its exposure time (ns); ``report(now_ns)
-    -> dict`` with ``rate_hz``, ``body_rate_hz``, ``body_age_s``, ``missing`` and
-    ``warnings`` (the rate band ``[rate_min_hz, rate_max_hz]`` is judged once a whole
+    whose rigid body the frame carried mapped to its exposure time (ns); ``drop(vehicle,
+    t_rx_ns, reason)`` for a body's pose that was dropped (:class:`BadPose`);
+    ``report(now_ns) -> dict`` with ``rate_hz``, ``body_rate_hz``, ``body_age_s``,
+    ``missing`` and ``warnings`` (poses dropped in the last second, and the rate band ``[rate_min_hz, rate_max_hz]`` is judged once a whole
     window has passed since ``t_start_ns``, so start-up is not a warning)."""
 
     def __init__(self, vehicles: Sequence[str], *, rate_min_hz: float, rate_max_hz: float, t_start_ns: int) -> None:
@@ -57,6 +74,19 @@ class RateBook:
         self._frames: deque[int] = deque()
         self._body: dict[str, deque[int]] = {v: deque() for v in self.vehicles}
         self._exposure: dict[str, int] = {}
+        self.dropped: dict[str, int] = {v: 0 for v in self.vehicles}
+        """Per vehicle: poses dropped since the start (:class:`BadPose`)."""
+        self._dropped: dict[str, deque[int]] = {v: deque() for v in self.vehicles}
+        self._drop_reason: dict[str, str] = {}
+
+    def drop(self, vehicle: str, t_rx_ns: int, reason: str) -> None:
+        """A pose of ``vehicle``'s body that the bridge dropped for ``reason``."""
+        q = self._dropped.get(vehicle)
+        if q is None:
+            return
+        self.dropped[vehicle] += 1
+        q.append(t_rx_ns)
+        self._drop_reason[vehicle] = reason
 
     def frame(self, t_rx_ns: int, tracked: Mapping[str, int]) -> None:
         self.frames += 1
@@ -71,7 +101,7 @@ class RateBook:
 
     def _trim(self, now_ns: int) -> None:
         old = now_ns - _WINDOW_NS
-        for q in (self._frames, *self._body.values()):
+        for q in (self._frames, *self._body.values(), *self._dropped.values()):
             while q and q[0] <= old:
                 q.popleft()
 
@@ -86,6 +116,8 @@ class RateBook:
         age = {v: max(0.0, (now_ns - t) / 1e9) for v, t in self._exposure.items()}
         missing = [v for v in self.vehicles if not self._body[v]]
         warnings = [f"{v} not tracked in the last second" for v in missing]
+        warnings += [f"{v}: {len(q)} pose(s) dropped in the last second ({self.dropped[v]} in all): "
+                     f"{self._drop_reason[v]}" for v, q in self._dropped.items() if q]
         if now_ns - self.t_start_ns >= _WINDOW_NS:
             band = f"[{self.rate_min_hz:g}, {self.rate_max_hz:g}] Hz"
             if not self.rate_min_hz <= rate <= self.rate_max_hz:

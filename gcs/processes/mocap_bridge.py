@@ -7,6 +7,9 @@ body exactly as the simulated mocap does: one ``MocapPose`` per body per frame o
 converted to ENU once, here (:func:`gcs.adapters.mocap_source.pose_to_enu`, ``up_axis``),
 with the run's Zenoh security (user ``mocap``). Only tracked bodies are published
 (libmotioncapture leaves untracked ones out of a frame), so ``tracking_valid`` is true.
+A body's pose with a non-finite position or a quaternion that cannot be normalised is
+dropped for that frame and counted (a status warning: ``<vehicle>: N pose(s) dropped``);
+the other bodies are published and the bridge keeps running.
 
 Stamps, judged on this host's clock: ``t_ns`` is the frame's receipt
 (``time.monotonic_ns()`` when ``waitForNextFrame`` returned) minus ``latency_s`` (the
@@ -55,7 +58,7 @@ import time
 
 import msgspec
 
-from gcs.adapters.mocap_source import RateBook, pose_to_enu
+from gcs.adapters.mocap_source import BadPose, RateBook, pose_to_enu
 from gcs.config import Config, MocapSource, save_config
 
 EXIT_NO_CONNECTION = 3
@@ -194,6 +197,23 @@ def _end_reader(pid: int) -> None:
         os.waitpid(pid, 0)
 
 
+def frame_poses(bodies: list, vehicle_of: dict[str, str], up_axis: str, book: RateBook, t_rx_ns: int) -> list:
+    """(vehicle, ENU position, ENU quaternion) of each usable body of one frame (the
+    reader's ``[rigid body, x, y, z, qw, qx, qy, qz]`` rows). A body whose pose cannot
+    be used (:class:`~gcs.adapters.mocap_source.BadPose`) is left out of this frame and
+    counted in ``book``: one bad body never ends the bridge nor hides the others."""
+    out = []
+    for name, x, y, z, qw, qx, qy, qz in bodies:
+        v = vehicle_of[name]
+        try:
+            pos, quat = pose_to_enu((x, y, z), (qw, qx, qy, qz), up_axis)
+        except BadPose as exc:
+            book.drop(v, t_rx_ns, str(exc))
+            continue
+        out.append((v, pos, quat))
+    return out
+
+
 def _bridge(cfg, src, vehicle_of, frames: _Frames, stop, deadline_ns, t_end) -> int:
     from gcs.adapters.bus import Bus, zenoh_settings
     from gcs.adapters.schemas import MocapBridgeStatus, MocapPose
@@ -241,9 +261,7 @@ def _bridge(cfg, src, vehicle_of, frames: _Frames, stop, deadline_ns, t_end) -> 
                 if kind == "frame":
                     _, seq, t_exp, t_rx, bodies = msg
                     tracked = {}
-                    for name, x, y, z, qw, qx, qy, qz in bodies:
-                        v = vehicle_of[name]
-                        pos, quat = pose_to_enu((x, y, z), (qw, qx, qy, qz), src.up_axis)
+                    for v, pos, quat in frame_poses(bodies, vehicle_of, src.up_axis, book, t_rx):
                         pubs[v].put(MocapPose(t_ns=max(0, t_exp), seq=seq, body=v, position_m=pos,
                                               quaternion_wxyz=quat, tracking_valid=True))
                         tracked[v] = t_exp
@@ -321,8 +339,13 @@ class BridgeSupervisor:
     def __enter__(self) -> BridgeSupervisor:
         (self.out_dir / "logs").mkdir(parents=True, exist_ok=True)
         self.config_path = self.out_dir / "mocap_bridge.toml"
-        save_config(self.cfg, self.config_path)  # the GCS's config, overrides included
-        os.chmod(self.config_path, 0o600)  # it may hold a signing key
+        # The GCS's config, overrides included; it may hold a signing key, so the file is
+        # created 0600 (never readable by others, not even between create and chmod).
+        # An old file is removed first: O_CREAT keeps an existing file's mode.
+        with contextlib.suppress(FileNotFoundError):
+            self.config_path.unlink()
+        os.close(os.open(self.config_path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+        save_config(self.cfg, self.config_path)  # writes into the file, keeping its mode
         self.log_path = self.out_dir / "logs" / "mocap-bridge.log"
         self._thread.start()
         return self

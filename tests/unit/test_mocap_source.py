@@ -1,6 +1,7 @@
 """The mocap bridge's pure half (gcs/adapters/mocap_source.py) and its [mocap.source] config."""
 
 import math
+import os
 
 import pytest
 
@@ -131,3 +132,78 @@ def test_bodies_must_cover_every_vehicle():
     with pytest.raises(ConfigError) as exc:
         config_from_dict(d)
     assert exc.value.key == "mocap.source.bodies" and "missing ['uav1']" in exc.value.reason
+
+
+@pytest.mark.parametrize("position, quat", [
+    ((math.nan, 0.0, 1.0), (1.0, 0.0, 0.0, 0.0)),
+    ((0.0, math.inf, 1.0), (1.0, 0.0, 0.0, 0.0)),
+    ((0.0, 0.0, 1.0), (0.0, 0.0, 0.0, 0.0)),
+    ((0.0, 0.0, 1.0), (math.nan, 0.0, 0.0, 0.0)),
+    ((0.0, 0.0, 1.0), (1.0, math.inf, 0.0, 0.0)),
+])
+@pytest.mark.parametrize("up_axis", ["y", "z"])
+def test_an_unusable_pose_is_a_bad_pose(position, quat, up_axis):
+    from gcs.adapters.mocap_source import BadPose
+
+    with pytest.raises(BadPose):
+        pose_to_enu(position, quat, up_axis)
+
+
+def test_one_bad_body_is_dropped_for_its_frame_counted_and_the_others_go_out():
+    # What the bridge does with each frame from its reader (gcs/processes/mocap_bridge.py).
+    from gcs.processes.mocap_bridge import frame_poses
+
+    t0 = 10_000_000_000
+    book = RateBook(["ugv1", "uav1"], rate_min_hz=1.0, rate_max_hz=1000.0, t_start_ns=t0)
+    vehicle_of = {"car": "ugv1", "drone": "uav1"}
+    good_car = ["car", 1.0, 2.0, 0.1, 1.0, 0.0, 0.0, 0.0]
+    frames = [
+        [good_car, ["drone", 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0]],        # zero quaternion
+        [good_car, ["drone", math.nan, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0]],   # NaN position
+        [good_car, ["drone", 0.5, 0.5, 1.0, 1.0, 0.0, 0.0, 0.0]],        # fine again
+    ]
+    out = []
+    for i, bodies in enumerate(frames):
+        t = t0 + (i + 1) * 10_000_000
+        poses = frame_poses(bodies, vehicle_of, "z", book, t)
+        book.frame(t, {v: t for v, _, _ in poses})
+        out.append([v for v, _, _ in poses])
+    assert out == [["ugv1"], ["ugv1"], ["ugv1", "uav1"]]
+    assert book.dropped == {"ugv1": 0, "uav1": 2}
+    warnings = book.report(t0 + 40_000_000)["warnings"]
+    assert any(w.startswith("uav1: 2 pose(s) dropped in the last second") and "non-finite position" in w
+               for w in warnings), warnings
+    # A second later the drops are out of the window: the warning clears, the count stays.
+    later = t0 + 2_000_000_000
+    assert not any("dropped" in w for w in book.report(later)["warnings"]) and book.dropped["uav1"] == 2
+
+
+def test_the_bridge_config_is_never_readable_by_others(tmp_path, monkeypatch):
+    # BridgeSupervisor writes the GCS's config (it may hold a signing key) for its child:
+    # the file must be 0600 while it is written, not only after a chmod.
+    import threading
+
+    from gcs.processes import mocap_bridge
+
+    modes = []
+    real_save = mocap_bridge.save_config
+
+    def save_and_look(cfg, path):
+        out = real_save(cfg, path)
+        modes.append(path.stat().st_mode & 0o777)
+        return out
+
+    monkeypatch.setattr(mocap_bridge, "save_config", save_and_look)
+    (tmp_path / "mocap_bridge.toml").write_text("old")
+    (tmp_path / "mocap_bridge.toml").chmod(0o644)  # a previous run's file with a loose mode
+    old_umask = os.umask(0o022)
+    try:
+        sup = mocap_bridge.BridgeSupervisor(load_config(), tmp_path)
+        sup._thread = threading.Thread(target=lambda: None)  # no child process in a unit test
+        with sup:
+            pass
+    finally:
+        os.umask(old_umask)
+    assert modes == [0o600]
+    assert (tmp_path / "mocap_bridge.toml").stat().st_mode & 0o777 == 0o600
+    assert load_config(tmp_path / "mocap_bridge.toml") == load_config()
