@@ -201,17 +201,22 @@ class Station:
                 any_armed = any_armed or st.armed
             if not abs(ests[n].position_m[2] - f.formation.height_m) < _AT_HEIGHT_TOL_M:
                 at_height = False
+        tracked = True
+        for e in ests.values():
+            if not e.healthy:
+                tracked = False
+                break
+        ramp_done = True
+        for f in self.followers.values():
+            if not self._takeoff_done(t_s, f):
+                ramp_done = False
+                break
+        # Positional, in MissionInputs' field order (bodies_tracked, uavs_connected,
+        # ugv_alive, uavs_armed, uavs_offboard, uavs_landed, uavs_at_height, ugv_stopped,
+        # takeoff_ramp_done, any_armed): keywords cost a third more every cycle.
         inputs = MissionInputs(
-            bodies_tracked=all(e.healthy for e in ests.values()),
-            uavs_connected=connected,
-            ugv_alive=ugv.alive,
-            uavs_armed=connected and all_armed,
-            uavs_offboard=connected and all_offboard,
-            uavs_landed=all_landed,
-            uavs_at_height=at_height,
-            ugv_stopped=abs(ugv_speed) < _UGV_STOPPED_MPS,
-            takeoff_ramp_done=all(self._takeoff_done(t_s, f) for f in self.followers.values()),
-            any_armed=any_armed,
+            tracked, connected, ugv.alive, connected and all_armed, connected and all_offboard, all_landed,
+            at_height, abs(ugv_speed) < _UGV_STOPPED_MPS, ramp_done, any_armed,
         )
         self._failsafe_checks(t_s, ests, ugv, uavs, ugv_speed)
         phase = self.mission.update(t_s, inputs)
@@ -411,7 +416,7 @@ class Station:
             f.view.reference = f.view.setpoint = None
             return None
         yaw_now = e.yaw_rad if math.isfinite(e.yaw_rad) else 0.0
-        idle = AttitudeTarget(roll_rad=0.0, pitch_rad=0.0, yaw_rad=yaw_now, thrust=0.0)
+        idle = AttitudeTarget(0.0, 0.0, yaw_now, 0.0)  # roll, pitch, yaw, thrust
         if phase in (Phase.ARMING, Phase.DONE, Phase.ABORTED):
             f.view.reference = None
             f.view.setpoint = idle
