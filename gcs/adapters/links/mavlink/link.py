@@ -25,6 +25,17 @@ Rules kept here:
   SET_ATTITUDE_TARGET's thrust is thrust, not ArduCopter's default climb-rate demand:
   attitude targets are held back (counted as rejected) until the autopilot confirmed
   the bit. Landing is LAND mode (custom mode 9).
+- A listening UDP link (``udpin:``) locks onto the address of the first autopilot
+  HEARTBEAT from ``target_system``: from then on it sends only there (pymavlink alone
+  would send every setpoint and command to every address that ever sent it a
+  datagram), and frames from any other address are counted
+  (:attr:`MavlinkLink.other_address_frames`) and ignored, except that a second vehicle
+  answering with the configured sysid is still detected (below). The lock lasts as
+  long as the link: a vehicle that comes back from another address is not heard until
+  the GCS restarts.
+- ``passive=True`` (``tandem check``): the link sends nothing on its own but its
+  HEARTBEAT (no ArduPilot setup: no GUID_OPTIONS write, no EKF origin); what a caller
+  asks for (a parameter read, a TIMESYNC) still goes out.
 - Refusals (:attr:`MavlinkLink.refusal`, :class:`.status.SysidGuard`): a link on which
   only another sysid's autopilot answers, or on which two vehicles answer with the
   configured sysid, is refused in one line: it never reports connected.
@@ -116,6 +127,7 @@ class MavlinkLink:
         tlog_path: str | os.PathLike | None = None,
         flavour: str = "auto",
         ekf_origin: tuple[float, float, float] = EKF_ORIGIN,
+        passive: bool = False,
     ) -> None:
         if flavour not in ("auto", *FLAVOUR_AUTOPILOT):
             raise ValueError(f"flavour {flavour!r}: expected auto, px4 or ardupilot")
@@ -140,6 +152,8 @@ class MavlinkLink:
         """'auto' (from the heartbeat), 'px4' or 'ardupilot' (forced)."""
         self.ekf_origin = ekf_origin
         """(latitude deg, longitude deg, altitude m AMSL) sent as an ArduPilot's EKF origin."""
+        self.passive = passive
+        """Send nothing unasked but HEARTBEAT: no ArduPilot setup (module docstring)."""
         self._t0_ns = time.monotonic_ns()
         self._log = RateLimitedLog()
         self._transport = Transport(  # parses the URL: a bad one raises ValueError here
@@ -179,6 +193,9 @@ class MavlinkLink:
         self._n_malformed = 0
         self._n_unknown = 0
         self._n_mavlink1 = 0
+        self._n_other_address = 0
+        self.peer_address: tuple[str, int] | None = None
+        """udpin: the vehicle's address, locked at its first heartbeat (module docstring)."""
         self._n_setpoints = 0
         self._n_rejected = 0
         self._n_commands = 0
@@ -204,7 +221,8 @@ class MavlinkLink:
         """monotonic_ns right after the newest vision pose left."""
 
     @classmethod
-    def from_config(cls, follower: Follower, mavlink_cfg: MavlinkConfig, *, base_dir=None) -> MavlinkLink:
+    def from_config(cls, follower: Follower, mavlink_cfg: MavlinkConfig, *, base_dir=None,
+                    passive: bool = False) -> MavlinkLink:
         """A link for a ``[[team.followers]]`` entry with the ``[mavlink]`` section (its
         key from ``signing_key_hex`` or ``signing_key_file``, see
         :func:`~gcs.adapters.links.mavlink.signing.signing_key_from_config`)."""
@@ -219,6 +237,7 @@ class MavlinkLink:
             command_retries=mavlink_cfg.command_retries,
             name=follower.name,
             flavour=mavlink_cfg.flavour,
+            passive=passive,
         )
 
     # --- lifetime ----------------------------------------------------------------------
@@ -267,7 +286,7 @@ class MavlinkLink:
         deadline = self.commands.service(now)
         self._check_connection()
         self._check_refusal()
-        if self._is_ardupilot():
+        if self._is_ardupilot() and not self.passive:
             deadline = min(deadline, self._ardupilot_setup(now))
         return min(deadline, self._next_hb_ns)
 
@@ -297,6 +316,16 @@ class MavlinkLink:
             src, comp, seq = (buf[5], buf[6], buf[4]) if len(buf) > 6 else (0, 0, 0)
         else:
             src, comp, seq = m.get_srcSystem(), m.get_srcComponent(), m.get_seq()
+        addr = self._transport.rx_source if self._transport.listening else None
+        if addr is not None and self.peer_address is not None and addr != self.peer_address:
+            self._n_other_address += 1
+            self._log.warn("addr", "link %s: ignoring frames from %s:%d (the vehicle is at %s:%d)", self.name,
+                           addr[0], addr[1], self.peer_address[0], self.peer_address[1])
+            if src != self.target_system:
+                self._n_other_system += 1  # still another system's frame, as counted before the lock
+            elif comp == self.target_component and not unknown:
+                self._guard.target_frame(seq)  # a second vehicle with our sysid is still refused
+            return
         if src != self.target_system:
             self._n_other_system += 1
             if mtype == "HEARTBEAT" and m.autopilot != mavlink2.MAV_AUTOPILOT_INVALID:
@@ -317,6 +346,10 @@ class MavlinkLink:
             autopilot = self._effective_autopilot(m.autopilot)
             if autopilot is None:
                 return  # refused: the heartbeat names the other flavour
+            if addr is not None and self.peer_address is None:
+                self.peer_address = addr
+                self._transport.lock_peer(addr)
+                log.info("link %s: vehicle at %s:%d; sending only there", self.name, addr[0], addr[1])
             self._guard.target_heartbeat()
             with self._lock:
                 self._latest[mtype] = (m, now)
@@ -495,7 +528,7 @@ class MavlinkLink:
         ``t_ns`` (mid-exposure, monotonic). Without variances the covariance is sent as
         "unknown", so the autopilot uses its own noise parameters. An ArduPilot gets
         its EKF origin first."""
-        if not self._origin_sent and self._is_ardupilot():
+        if not self._origin_sent and self._is_ardupilot() and not self.passive:
             self._send_origin()
         try:
             msg = codec.vision_position_estimate_message(
@@ -649,6 +682,11 @@ class MavlinkLink:
             if time.monotonic() >= end:
                 return False
             time.sleep(0.01)
+
+    @property
+    def other_address_frames(self) -> int:
+        """udpin: frames from addresses other than the locked vehicle's, ignored."""
+        return self._n_other_address
 
     def counters(self) -> LinkCounters:
         g = self._transport.guard

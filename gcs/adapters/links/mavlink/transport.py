@@ -156,6 +156,26 @@ class Transport:
         self.sent = 0
         self.tlog_path = pathlib.Path(tlog_path) if tlog_path is not None else None
         self._tlog: Tlog | None = None
+        self.rx_source: tuple[str, int] | None = None
+        """A listening UDP link (udpin): the address of the datagram being handed to
+        ``on_message`` (None on other transports)."""
+        self.peer: tuple[str, int] | None = None
+        """A listening UDP link sends only here once set (:meth:`lock_peer`)."""
+
+    @property
+    def listening(self) -> bool:
+        """A UDP link that listens (udpin): pymavlink would answer every sender."""
+        return bool(getattr(self._conn, "udp_server", False))
+
+    def lock_peer(self, addr: tuple[str, int]) -> None:
+        """From now on a listening UDP link sends only to ``addr`` (pymavlink's server
+        mode sends to every address that ever sent it a datagram). Datagrams from other
+        addresses are still handed on, with ``rx_source`` saying whose."""
+        with self._send_lock:
+            self.peer = addr
+            if self.listening:
+                self._conn.clients = {addr}
+                self._conn.clients_last_alive = {addr: time.time()}
 
     @property
     def running(self) -> bool:
@@ -266,13 +286,29 @@ class Transport:
                 self._warn.warn("reader", "link %s: reader error", self.name, exc_info=True)
                 self._stop.wait(SELECT_S)
 
+    def _recv_from(self, conn: Any) -> bytes:
+        """mavudp.recv for a listening link, keeping the sender's address
+        (``rx_source``), and adding it to the send list only until :meth:`lock_peer`."""
+        try:
+            data, addr = conn.port.recvfrom(65535)
+        except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+            return b""
+        self.rx_source = addr
+        if self.peer is None and addr not in conn.clients:
+            with self._send_lock:  # mavudp.write iterates the clients under this lock
+                if self.peer is None:
+                    conn.clients.add(addr)
+        if addr in conn.clients:
+            conn.clients_last_alive[addr] = time.time()
+        return data
+
     def _drain(self) -> bool:
         """Read what is there; returns False when a readable transport gave no bytes."""
         conn, rx = self._conn, self._rx
         got = False
         for _ in range(256):
             try:
-                data = conn.recv(4096)
+                data = self._recv_from(conn) if self._datagrams and conn.udp_server else conn.recv(4096)
             except OSError as exc:
                 self._warn.warn("recv", "link %s: receive error: %s", self.name, exc)
                 return got
