@@ -461,11 +461,8 @@ class Station:
             fr = self._formation(t_s, f, e, leader)
             f.view.formation = fr
             ref = PositionReference(
-                (fr.x_m, fr.y_m, fr.z_m),
-                (fr.vx_mps, fr.vy_mps, 0.0),
-                (fr.ax_mps2, fr.ay_mps2, 0.0),
-                yaw_rad=fr.yaw_rad,
-                yaw_rate_radps=fr.yaw_rate_radps,
+                (fr.x_m, fr.y_m, fr.z_m), (fr.vx_mps, fr.vy_mps, 0.0), (fr.ax_mps2, fr.ay_mps2, 0.0),
+                fr.yaw_rad, fr.yaw_rate_radps,
             )
         else:  # LANDING
             land = f.land_xyz or hover

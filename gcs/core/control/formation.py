@@ -103,17 +103,11 @@ def formation_reference(
             direction = (-math.cos(leader_yaw_rad), -math.sin(leader_yaw_rad))
         L = params.distance_m
         rx, ry = L * direction[0], L * direction[1]
+        # Positional, in the fields' order (x, y, z, yaw, vx, vy, yaw rate, direction,
+        # ax, ay): built every cycle per follower.
         return FormationReference(
-            x_m=xl + rx,
-            y_m=yl + ry,
-            z_m=params.height_m,
-            yaw_rad=leader_yaw_rad,
-            vx_mps=vxl - w * ry,
-            vy_mps=vyl + w * rx,
-            yaw_rate_radps=w,
-            direction=direction,
-            ax_mps2=axl - alpha * ry - w * w * rx,
-            ay_mps2=ayl + alpha * rx - w * w * ry,
+            xl + rx, yl + ry, params.height_m, leader_yaw_rad, vxl - w * ry, vyl + w * rx, w, direction,
+            axl - alpha * ry - w * w * rx, ayl + alpha * rx - w * w * ry,
         )
     c, s = math.cos(leader_yaw_rad), math.sin(leader_yaw_rad)
     fx, fy = params.offset_m

@@ -152,17 +152,13 @@ class PositionPID:
         roll, pitch, thrust = attitude_from_accel(
             (ax, ay, az), reference.yaw_rad, tilt_max_rad=p.tilt_max_rad, hover_thrust=p.hover_thrust
         )
-        if not all(map(math.isfinite, (roll, pitch, thrust, reference.yaw_rad, reference.yaw_rate_radps))):
+        if not math.isfinite(roll + pitch + thrust + reference.yaw_rad + reference.yaw_rate_radps) and not all(
+                map(math.isfinite, (roll, pitch, thrust, reference.yaw_rad, reference.yaw_rate_radps))):
             # A non-finite estimate or reference must not reach the motors: level out at
             # hover thrust (the caller's failsafe decides what next) and forget the integral
             # the bad input may have poisoned.
             self.reset()
             yaw = yaw_rad if math.isfinite(yaw_rad) else 0.0
             return AttitudeTarget(roll_rad=0.0, pitch_rad=0.0, yaw_rad=yaw, thrust=p.hover_thrust)
-        return AttitudeTarget(
-            roll_rad=roll,
-            pitch_rad=pitch,
-            yaw_rad=reference.yaw_rad,
-            thrust=thrust,
-            yaw_rate_radps=reference.yaw_rate_radps,
-        )
+        # Positional (roll, pitch, yaw, thrust, yaw rate): built every cycle per UAV.
+        return AttitudeTarget(roll, pitch, reference.yaw_rad, thrust, reference.yaw_rate_radps)
