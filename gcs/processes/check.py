@@ -3,7 +3,10 @@
 One line per item, pass or fail with its figure; exit 0 only when no item failed, i.e.
 nothing the check can see would stop a run. It never arms, never changes a mode and
 never moves anything: on Zenoh it only subscribes (as the read-only ``viewer`` user);
-on MAVLink it sends only HEARTBEAT (as a GCS), PARAM_REQUEST_READ and TIMESYNC.
+on MAVLink it sends only HEARTBEAT (as a GCS), PARAM_REQUEST_READ and TIMESYNC (its
+links are passive: :class:`~gcs.adapters.links.mavlink.MavlinkLink` ``passive=True``
+skips the ArduPilot setup, which would write GUID_OPTIONS, a permanent parameter, and
+send the EKF origin).
 
 Items (one function each, :data:`ITEMS` order; add one by writing a function that takes
 the :class:`Probe` and returns :class:`Item` s):
@@ -17,11 +20,19 @@ the :class:`Probe` and returns :class:`Item` s):
   (:func:`gcs.adapters.links.ugv.make_ugv_link`) judges them over the window, with
   figures: for ``link = "zenoh"`` the state reports' rate, age and jitter; for
   ``"mavlink"`` a read-only MAVLink link to the rover (its heartbeat and mode: the
-  station's rover link would arm it, so it is not used here).
+  station's rover link would arm it, so it is not used here) and ArduPilot Rover's
+  GCS failsafe: FS_GCS_ENABLE (0 fails: the car would not stop when the GCS is lost),
+  FS_TIMEOUT, FS_ACTION (0 "Nothing" fails too) and SYSID_MYGCS (not the GCS's sysid
+  fails: the rover would not count this GCS's heartbeat).
 - per UAV: ``<uav> heartbeat`` (rate, age, flavour, sysid, mode, armed: a vehicle armed
   before the run fails), ``<uav> vision`` (the estimator's vision aiding parameter and a
   fresh local position estimate), ``<uav> failsafe`` (offboard/GCS loss timeouts and
-  actions), ``<uav> signing``, ``<uav> clock`` (TIMESYNC offset and round trip).
+  actions; an ArduPilot fails when SYSID_MYGCS is not the GCS's sysid, so that its GCS
+  failsafe would never trigger, and with ``setpoint_mode = "attitude"`` when
+  GUID_TIMEOUT is over 1 s, as long as ArduCopter flies a stale attitude target),
+  ``<uav> signing`` (off fails unless the link is on loopback: unsigned MAVLink on a
+  network lets anyone command the vehicle), ``<uav> clock`` (TIMESYNC offset and
+  round trip).
 
 Freshness is judged on this host's clock (arrival times), never by a sender's stamp.
 
@@ -69,6 +80,13 @@ _PX4_DLL_ACTIONS = {0: "Disabled", 1: "Hold", 2: "Return", 3: "Land", 5: "Termin
 # ArduCopter FS_GCS_ENABLE (ArduCopter/Parameters.cpp).
 _ARDUCOPTER_FS_GCS = {0: "Disabled", 1: "RTL", 2: "Continue mission in Auto", 3: "SmartRTL or RTL",
                       4: "SmartRTL or Land", 5: "Land", 6: "DO_LAND_START or RTL", 7: "Brake or Land"}
+# ArduPilot Rover FS_GCS_ENABLE and FS_ACTION (Rover/Parameters.cpp).
+_ROVER_FS_GCS = {0: "Disabled", 1: "Enabled", 2: "Enabled, continue the mission in Auto"}
+_ROVER_FS_ACTION = {0: "Nothing", 1: "RTL", 2: "Hold", 3: "SmartRTL or RTL", 4: "SmartRTL or Hold", 5: "Terminate",
+                    6: "Loiter or Hold"}
+GUID_TIMEOUT_MAX_S = 1.0
+"""ArduCopter keeps flying the last attitude target for GUID_TIMEOUT; longer than this
+is too long a stale target for a lab flight (setpoint_mode = "attitude")."""
 
 
 @dataclass(frozen=True)
@@ -231,9 +249,13 @@ def check_ugv(p: Probe) -> list[Item]:
             return [Item(name, False, f"no heartbeat from sysid {u.sysid} at {u.url} within "
                                       f"{cfg.mavlink.heartbeat_timeout_s:g} s")]
         st = link.status()
-        return [Item(name, not st.armed, f"mavlink {st.autopilot}, sysid {u.sysid}, mode {st.mode}, "
-                     f"{'ARMED before the run' if st.armed else 'disarmed'}, heartbeat age "
-                     f"{st.heartbeat_age_s * 1e3:.0f} ms at {u.url}")]
+        detail = (f"mavlink {st.autopilot}, sysid {u.sysid}, mode {st.mode}, "
+                  f"{'ARMED before the run' if st.armed else 'disarmed'}, heartbeat age "
+                  f"{st.heartbeat_age_s * 1e3:.0f} ms at {u.url}")
+        if st.autopilot != "ardupilot":
+            return [Item(name, not st.armed, detail + "; GCS failsafe not checked (an ArduPilot Rover's only)")]
+        parts, problems = _rover_failsafe(p.params.get(name, {}), cfg.mavlink.gcs_sysid)
+        return [Item(name, not st.armed and not problems, "; ".join([detail, *parts, *problems]))]
     n = len(p.ugv_polls)
     alive = sum(a for a, _ in p.ugv_polls)
     fresh = sum(f for _, f in p.ugv_polls)
@@ -254,6 +276,42 @@ def check_ugv(p: Probe) -> list[Item]:
         ok = False
         detail += f", faults {', '.join(st.faults)}"
     return [Item(name, ok, detail)]
+
+
+def _rover_failsafe(params: dict, gcs_sysid: int) -> tuple[list[str], list[str]]:
+    """(what ArduPilot Rover's GCS failsafe is, what is wrong with it) from its
+    FS_GCS_ENABLE, FS_TIMEOUT, FS_ACTION and SYSID_MYGCS."""
+    fs, fs_t, act = params.get("FS_GCS_ENABLE"), params.get("FS_TIMEOUT"), params.get("FS_ACTION")
+    if fs is None:
+        return [], ["FS_GCS_ENABLE unreadable"]
+    parts = [f"GCS loss (FS_GCS_ENABLE {int(fs)}: {_ROVER_FS_GCS.get(int(fs), '?')})"
+             + (f" after {fs_t:g} s (FS_TIMEOUT)" if fs_t is not None else ", FS_TIMEOUT unreadable")
+             + (f" -> {_ROVER_FS_ACTION.get(int(act), '?')} (FS_ACTION {int(act)})" if act is not None
+                else ", FS_ACTION unreadable")]
+    problems = []
+    if int(fs) == 0:
+        problems.append("no GCS failsafe: a lost GCS leaves the car driving")
+    elif act is not None and int(act) == 0:
+        problems.append("FS_ACTION 0 (Nothing): a lost GCS leaves the car driving")
+    problems += _mygcs_problem(params, gcs_sysid, parts)
+    return parts, problems
+
+
+def _mygcs_problem(params: dict, gcs_sysid: int, parts: list[str]) -> list[str]:
+    """ArduPilot counts only SYSID_MYGCS's heartbeats for its GCS failsafe (MAV_GCS_SYSID
+    from 4.7): another sysid there and the failsafe never sees this GCS (appends the
+    figure to ``parts``)."""
+    mygcs = params.get("SYSID_MYGCS")
+    key = "SYSID_MYGCS"
+    if mygcs is None and params.get("MAV_GCS_SYSID") is not None:
+        mygcs, key = params["MAV_GCS_SYSID"], "MAV_GCS_SYSID"
+    if mygcs is None:
+        return ["SYSID_MYGCS unreadable"]
+    parts.append(f"{key} {int(mygcs)}")
+    if int(mygcs) != gcs_sysid:
+        return [f"{key} {int(mygcs)} is not the GCS's sysid {gcs_sysid} ([mavlink] gcs_sysid): the GCS failsafe "
+                "would not see this GCS"]
+    return []
 
 
 def _no_heartbeat(p: Probe, f) -> str:
@@ -348,10 +406,17 @@ def check_uav_failsafe(p: Probe, f) -> Item:
     parts = ["GCS loss" + (f" after {fs_t:g} s (FS_GCS_TIMEOUT)" if fs_t is not None else "")
              + f" -> {_ARDUCOPTER_FS_GCS.get(int(fs), fs)} (FS_GCS_ENABLE {int(fs)})",
              f"guided setpoint timeout GUID_TIMEOUT {guid_t:g} s" if guid_t is not None else "GUID_TIMEOUT absent"]
-    ok = int(fs) != 0
-    if not ok:
-        parts.append("no GCS failsafe: a lost GCS leaves the vehicle flying")
-    return Item(name, ok, "; ".join(parts))
+    problems = []
+    if int(fs) == 0:
+        problems.append("no GCS failsafe: a lost GCS leaves the vehicle flying")
+    if p.cfg.mavlink.setpoint_mode == "attitude":
+        if guid_t is None:
+            problems.append("GUID_TIMEOUT unreadable (setpoint_mode attitude)")
+        elif guid_t > GUID_TIMEOUT_MAX_S:
+            problems.append(f"GUID_TIMEOUT over {GUID_TIMEOUT_MAX_S:g} s: a lost GCS leaves ArduCopter flying "
+                            "its last attitude target that long (setpoint_mode attitude)")
+    problems += _mygcs_problem(p.params.get(f.name, {}), p.cfg.mavlink.gcs_sysid, parts)
+    return Item(name, not problems, "; ".join(parts + problems))
 
 
 def check_uav_signing(p: Probe, f) -> Item:
@@ -368,7 +433,31 @@ def check_uav_signing(p: Probe, f) -> Item:
         if not connected:
             detail += " (no accepted heartbeat: the vehicle is unsigned or has another key)"
         return Item(name, connected, detail)
-    return Item(name, True, "off: MAVLink unsigned (anyone on the link could command the vehicle)")
+    if _on_loopback(f.mavlink):
+        return Item(name, True, "off: MAVLink unsigned (on loopback: only this host can reach the link)")
+    return Item(name, False, f"off on {f.mavlink}: anyone who reaches that link could command the vehicle "
+                "(set [mavlink] signing_key_file, and the same key on the vehicle)")
+
+
+def _on_loopback(url: str) -> bool:
+    """A udp/udpin/tcp MAVLink URL on a loopback address (a serial link, a wildcard or
+    any other address is a network a stranger may be on)."""
+    import ipaddress
+
+    from gcs.adapters.links.url import parse_mavlink_url
+
+    try:
+        u = parse_mavlink_url(url)
+    except ValueError:
+        return False
+    if u.kind == "serial":
+        return False
+    if u.host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(u.host.strip("[]")).is_loopback
+    except ValueError:
+        return False
 
 
 def check_uav_clock(p: Probe, f) -> Item:
@@ -394,7 +483,9 @@ ITEMS: tuple[Callable[[Probe], list[Item]], ...] = (
 )
 
 _PX4_PARAMS = ("EKF2_EV_CTRL", "COM_OF_LOSS_T", "COM_OBL_RC_ACT", "COM_FAIL_ACT_T", "COM_DL_LOSS_T", "NAV_DLL_ACT")
-_ARDUPILOT_PARAMS = ("EK3_SRC1_POSXY", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "GUID_TIMEOUT")
+# SYSID_MYGCS is MAV_GCS_SYSID from ArduPilot 4.7: both are asked, one answers.
+_ARDUPILOT_PARAMS = ("EK3_SRC1_POSXY", "FS_GCS_ENABLE", "FS_GCS_TIMEOUT", "GUID_TIMEOUT", "SYSID_MYGCS", "MAV_GCS_SYSID")
+_ROVER_PARAMS = ("FS_GCS_ENABLE", "FS_TIMEOUT", "FS_ACTION", "SYSID_MYGCS", "MAV_GCS_SYSID")
 
 
 # --- observing --------------------------------------------------------------------------
@@ -505,7 +596,7 @@ def observe(cfg, *, config_path: pathlib.Path | None = None) -> Probe:
         ugv = _open_ugv(cfg, bus, probe, links)
         for f in cfg.team.followers:
             try:
-                links[f.name] = MavlinkLink.from_config(f, cfg.mavlink).open()
+                links[f.name] = MavlinkLink.from_config(f, cfg.mavlink, passive=True).open()
             except (OSError, ValueError) as exc:
                 probe.link_errors[f.name] = f"cannot open {f.mavlink}: {exc}"
         probe.links = dict(links)
@@ -515,7 +606,7 @@ def observe(cfg, *, config_path: pathlib.Path | None = None) -> Probe:
                 links[f"ugv {cfg.ugv.name}"] = MavlinkLink(
                     u.url, target_system=u.sysid, source_system=cfg.mavlink.gcs_sysid,
                     source_component=cfg.mavlink.gcs_compid, signing_key=signing_key_from_config(cfg.mavlink),
-                    heartbeat_timeout_s=cfg.mavlink.heartbeat_timeout_s, name=cfg.ugv.name).open()
+                    heartbeat_timeout_s=cfg.mavlink.heartbeat_timeout_s, name=cfg.ugv.name, passive=True).open()
             except (OSError, ValueError) as exc:
                 probe.ugv_error = f"cannot open {u.url}: {exc}"
         t0 = time.monotonic()
@@ -537,9 +628,11 @@ def observe(cfg, *, config_path: pathlib.Path | None = None) -> Probe:
             for n, lk in links.items():
                 if n not in asked and lk.status().connected:
                     asked.add(n)
-                    if n in probe.links:  # a UAV (a MAVLink rover gets its heartbeat judged only)
+                    if n in probe.links:  # a UAV
                         _read_params(lk, probe, n)
                         _timesync(lk, probe, n)
+                    else:  # the MAVLink rover: its GCS failsafe
+                        _read_params(lk, probe, n, names=_ROVER_PARAMS)
             if ugv is not None:
                 st = ugv.ugv_status(time.monotonic_ns())
                 probe.ugv_polls.append((st.alive, math.isfinite(st.speed_mps)))
@@ -590,9 +683,12 @@ def _open_ugv(cfg, bus, probe: Probe, links: dict):
         return None
 
 
-def _read_params(link, probe: Probe, name: str) -> None:
+def _read_params(link, probe: Probe, name: str, names: tuple[str, ...] | None = None) -> None:
     flavour = link.status().autopilot
-    names = _PX4_PARAMS if flavour == "px4" else _ARDUPILOT_PARAMS if flavour == "ardupilot" else ()
+    if names is None:
+        names = _PX4_PARAMS if flavour == "px4" else _ARDUPILOT_PARAMS if flavour == "ardupilot" else ()
+    elif flavour != "ardupilot":
+        names = ()  # Rover's names; another autopilot's failsafe is not known here
     handles = {pn: link.get_param(pn) for pn in names}
     end = time.monotonic() + link.command_timeout_s * (link.command_retries + 1) + 0.5
     for h in handles.values():

@@ -9,6 +9,7 @@ import signal
 import threading
 import time
 
+import natnet_server as natnet  # tests/natnet_server.py: a broken module must fail, not skip
 import pytest
 from conftest import write_config_in
 from helpers import processes_mentioning, tandem
@@ -105,7 +106,6 @@ def test_check_fails_a_wrong_mavlink_port_and_an_unknown_body(sim_config, tmp_pa
 def test_check_fails_the_mocap_items_when_the_bridge_server_never_answers(tmp_path):
     """backend = "motioncapture": the check runs `tandem mocap-bridge` as its child; a
     Motive that never answers the handshake fails the bodies within connect_timeout_s + 2 s."""
-    natnet = pytest.importorskip("natnet_server")
     from gcs.processes.check import run_check
 
     with natnet.NatNetServer(silent=True) as motive:
@@ -126,7 +126,6 @@ def test_check_fails_the_mocap_items_when_the_bridge_server_never_answers(tmp_pa
 
 def test_check_judges_the_bodies_a_mocap_bridge_publishes(tmp_path):
     """The same child against a Motive that streams: each body's item passes with its figures."""
-    natnet = pytest.importorskip("natnet_server")
     from gcs.processes.check import run_check
 
     with natnet.NatNetServer(rate_hz=120.0) as motive:

@@ -111,10 +111,15 @@ ARDUCOPTER_MODES: dict[int, str] = {
 ARDUPILOT_OFFBOARD_MODES = frozenset({"GUIDED", "GUIDED_NOGPS"})
 """ArduPilot modes that take external setpoints (SET_ATTITUDE_TARGET / SET_POSITION_TARGET_*)."""
 
+# ArduCopter's HEARTBEAT.type values, as pymavlink's mode table has them. Not
+# MAV_TYPE_GENERIC: ArduCopter never sends it (GCS_Copter::frame_type() reports a
+# quadrotor or helicopter instead, so that ground stations know the modes), and neither
+# QGroundControl nor pymavlink reads a generic vehicle as a copter: decoding its modes
+# with ArduCopter's numbers would be a guess, and GUIDED might be another mode.
 _COPTER_TYPES = frozenset(
     {
-        mavlink2.MAV_TYPE_GENERIC,
         mavlink2.MAV_TYPE_QUADROTOR,
+        mavlink2.MAV_TYPE_DECAROTOR,
         mavlink2.MAV_TYPE_COAXIAL,
         mavlink2.MAV_TYPE_HELICOPTER,
         mavlink2.MAV_TYPE_HEXAROTOR,
