@@ -142,3 +142,22 @@ def test_check_judges_the_bodies_a_mocap_bridge_publishes(tmp_path):
         assert items[f"mocap {body}"].ok, items[f"mocap {body}"].detail
         assert " Hz, age " in items[f"mocap {body}"].detail
     assert processes_mentioning(str(path)) == []
+
+
+def test_check_fails_only_the_body_the_mocap_does_not_stream(tmp_path):
+    """backend = "motioncapture" with a Motive that streams ugv1 but not uav1's rigid
+    body: uav1's mocap item fails (no pose), ugv1's passes."""
+    from gcs.processes.check import run_check
+
+    with natnet.NatNetServer(rate_hz=120.0) as motive:
+        motive.set_body("ugv1", (-2.0, 0.15, 0.2), (0.0, 0.0, 0.0, 1.0))  # Motive's Y-up frame
+        cfg, path = write_config_in(tmp_path, {
+            "mocap": {"source": {"backend": "motioncapture", "system": "optitrack", "hostname": "127.0.0.1",
+                                 "options": {"port_command": str(motive.command_port)}, "connect_timeout_s": 5.0}},
+            "mavlink": {"vision_path": "gcs", "heartbeat_timeout_s": 0.5},
+            "zenoh": {"security": {"mode": "none", "access_control": False}},
+        })
+        items = {i.name: i for i in run_check(cfg, config_path=path)}
+    assert items["mocap ugv1"].ok, items["mocap ugv1"].detail
+    assert not items["mocap uav1"].ok and "no pose" in items["mocap uav1"].detail, items["mocap uav1"].detail
+    assert processes_mentioning(str(path)) == []
