@@ -18,7 +18,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav2
 
 class Peer:
     def __init__(self, sysid: int, *, gcs_address: tuple[str, int] | None = None, bind_port: int = 0,
-                 hz: float = 50.0, autopilot: int = mav2.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                 hz: float = 50.0, autopilot: int = mav2.MAV_AUTOPILOT_PX4,
                  vehicle_type: int = mav2.MAV_TYPE_QUADROTOR, params: dict[str, float] | None = None) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", bind_port))

@@ -103,18 +103,24 @@ def test_check_fails_a_wrong_mavlink_port_and_an_unknown_body(sim_config, tmp_pa
     assert time.monotonic() - t0 < 30  # bounded by the heartbeat timeout and the windows
 
 
+def _motive_config(tmp_path, motive, *, connect_timeout_s: float):
+    """A config whose mocap is the tests' NatNet server, through `tandem mocap-bridge`."""
+    return write_config_in(tmp_path, {
+        "mocap": {"source": {"backend": "motioncapture", "system": "optitrack", "hostname": "127.0.0.1",
+                             "options": {"port_command": str(motive.command_port)},
+                             "connect_timeout_s": connect_timeout_s}},
+        "mavlink": {"vision_path": "gcs", "heartbeat_timeout_s": 0.5},
+        "zenoh": {"security": {"mode": "none", "access_control": False}},
+    })
+
+
 def test_check_fails_the_mocap_items_when_the_bridge_server_never_answers(tmp_path):
     """backend = "motioncapture": the check runs `tandem mocap-bridge` as its child; a
     Motive that never answers the handshake fails the bodies within connect_timeout_s + 2 s."""
     from gcs.processes.check import run_check
 
     with natnet.NatNetServer(silent=True) as motive:
-        cfg, path = write_config_in(tmp_path, {
-            "mocap": {"source": {"backend": "motioncapture", "system": "optitrack", "hostname": "127.0.0.1",
-                                 "options": {"port_command": str(motive.command_port)}, "connect_timeout_s": 2.0}},
-            "mavlink": {"vision_path": "gcs", "heartbeat_timeout_s": 0.5},
-            "zenoh": {"security": {"mode": "none", "access_control": False}},
-        })
+        cfg, path = _motive_config(tmp_path, motive, connect_timeout_s=2.0)
         t0 = time.monotonic()
         items = {i.name: i for i in run_check(cfg, config_path=path)}
         elapsed_s = time.monotonic() - t0
@@ -131,12 +137,7 @@ def test_check_judges_the_bodies_a_mocap_bridge_publishes(tmp_path):
     with natnet.NatNetServer(rate_hz=120.0) as motive:
         motive.set_body("ugv1", (-2.0, 0.15, 0.2), (0.0, 0.0, 0.0, 1.0))  # Motive's Y-up frame
         motive.set_body("uav1", (-2.3, 0.05, 0.2), (0.0, 0.0, 0.0, 1.0))
-        cfg, path = write_config_in(tmp_path, {
-            "mocap": {"source": {"backend": "motioncapture", "system": "optitrack", "hostname": "127.0.0.1",
-                                 "options": {"port_command": str(motive.command_port)}, "connect_timeout_s": 5.0}},
-            "mavlink": {"vision_path": "gcs", "heartbeat_timeout_s": 0.5},
-            "zenoh": {"security": {"mode": "none", "access_control": False}},
-        })
+        cfg, path = _motive_config(tmp_path, motive, connect_timeout_s=5.0)
         items = {i.name: i for i in run_check(cfg, config_path=path)}
     for body in ("ugv1", "uav1"):
         assert items[f"mocap {body}"].ok, items[f"mocap {body}"].detail
@@ -151,12 +152,7 @@ def test_check_fails_only_the_body_the_mocap_does_not_stream(tmp_path):
 
     with natnet.NatNetServer(rate_hz=120.0) as motive:
         motive.set_body("ugv1", (-2.0, 0.15, 0.2), (0.0, 0.0, 0.0, 1.0))  # Motive's Y-up frame
-        cfg, path = write_config_in(tmp_path, {
-            "mocap": {"source": {"backend": "motioncapture", "system": "optitrack", "hostname": "127.0.0.1",
-                                 "options": {"port_command": str(motive.command_port)}, "connect_timeout_s": 5.0}},
-            "mavlink": {"vision_path": "gcs", "heartbeat_timeout_s": 0.5},
-            "zenoh": {"security": {"mode": "none", "access_control": False}},
-        })
+        cfg, path = _motive_config(tmp_path, motive, connect_timeout_s=5.0)
         items = {i.name: i for i in run_check(cfg, config_path=path)}
     assert items["mocap ugv1"].ok, items["mocap ugv1"].detail
     assert not items["mocap uav1"].ok and "no pose" in items["mocap uav1"].detail, items["mocap uav1"].detail

@@ -26,8 +26,9 @@ ROVER_OK = {"FS_GCS_ENABLE": 1, "FS_TIMEOUT": 1.5, "FS_ACTION": 2, "SYSID_MYGCS"
 
 
 def _run(tmp_path, copter: dict, rover: dict):
-    with Peer(sysid=1, params=copter, hz=20.0) as uav, \
-            Peer(sysid=2, params=rover, hz=20.0, vehicle_type=mav2.MAV_TYPE_GROUND_ROVER) as ugv:
+    ap = mav2.MAV_AUTOPILOT_ARDUPILOTMEGA
+    with Peer(sysid=1, params=copter, hz=20.0, autopilot=ap) as uav, \
+            Peer(sysid=2, params=rover, hz=20.0, autopilot=ap, vehicle_type=mav2.MAV_TYPE_GROUND_ROVER) as ugv:
         cfg, _ = write_config_in(tmp_path, {  # free Zenoh ports
             "ugv": {"link": "mavlink"},
             "mavlink": {"setpoint_mode": "attitude", "vision_path": "gcs", "heartbeat_timeout_s": 1.0,
