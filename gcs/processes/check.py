@@ -309,8 +309,8 @@ def _mygcs_problem(params: dict, gcs_sysid: int, parts: list[str]) -> list[str]:
         return ["SYSID_MYGCS unreadable"]
     parts.append(f"{key} {int(mygcs)}")
     if int(mygcs) != gcs_sysid:
-        return [f"{key} {int(mygcs)} is not the GCS's sysid {gcs_sysid} ([mavlink] gcs_sysid): the GCS failsafe "
-                "would not see this GCS"]
+        return [(f"{key} {int(mygcs)} is not the GCS's sysid {gcs_sysid} ([mavlink] gcs_sysid): the GCS failsafe "
+                 "would not see this GCS")]
     return []
 
 

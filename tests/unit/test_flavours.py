@@ -9,7 +9,12 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
-from gcs.adapters.links.flavours import ARDUCOPTER_MODES, ardupilot_modes, decode_mode, set_mode_params
+from gcs.adapters.links.flavours import (
+    ARDUCOPTER_MODES,
+    ardupilot_modes,
+    decode_mode,
+    set_mode_params,
+)
 
 AP = mav2.MAV_AUTOPILOT_ARDUPILOTMEGA
 
