@@ -148,6 +148,9 @@ class UgvRos2(_S):
     the car counts lost."""
     node_name: Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z_][A-Za-z0-9_]{0,63}$")]
     """The GCS's ROS 2 node name in the graph (``ros2 node list``)."""
+    car_node_name: Annotated[str, msgspec.Meta(pattern=r"^[A-Za-z_][A-Za-z0-9_]{0,63}$")]
+    """The car's node that subscribes ``topic`` (its name in ``ros2 node list``): without
+    odom_topic, only its subscription makes the car alive (not ``ros2 topic echo``'s)."""
 
 
 class UgvMavlink(_S):

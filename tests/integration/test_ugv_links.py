@@ -200,9 +200,14 @@ def test_simulated_rover_arms_in_guided_drives_and_stops_on_silence(tmp_path, st
         link = MavlinkUgvLink(cfg, signing_key=signing_key_from_config(cfg.mavlink))
         try:
             wait_until(lambda: link.ugv_status(time.monotonic_ns()).alive, 15.0, "the rover's heartbeat")
-            # Setpoints before GUIDED+armed are ignored by the rover; the link engages it.
+            # Speed 0 (preflight) leaves it in HOLD; the first command that moves it
+            # engages it (setpoints before GUIDED+armed are ignored by the rover).
+            link.send_drive(time.monotonic_ns(), DriveCommand(0.0, 0.0))
+            time.sleep(0.3)
+            assert link.state == "idle" and link.link.status().mode == "HOLD"
+
             def engaged():
-                link.send_drive(time.monotonic_ns(), DriveCommand(0.0, 0.0))
+                link.send_drive(time.monotonic_ns(), DriveCommand(0.5, 0.2))
                 time.sleep(0.02)
                 return link.engaged
             wait_until(engaged, 15.0, "GUIDED and armed")

@@ -141,6 +141,7 @@ def test_rover_decoder_refuses_other_setpoints():
         ({"ugv": {"ros2": {"msg": "pose"}}}, "ugv.ros2.msg"),
         ({"ugv": {"ros2": {"router": "127.0.0.1:7447"}}}, "ugv.ros2.router"),
         ({"ugv": {"ros2": {"domain_id": 300}}}, "ugv.ros2.domain_id"),
+        ({"ugv": {"ros2": {"car_node_name": "ugv/base"}}}, "ugv.ros2.car_node_name"),
         ({"ugv": {"mavlink": {"url": "udp:127.0.0.1"}}}, "ugv.mavlink.url"),
         ({"ugv": {"mavlink": {"sysid": 0}}}, "ugv.mavlink.sysid"),
     ],

@@ -5,7 +5,8 @@ The car takes its drive commands the way ``[ugv] link`` says a real one would
 
 - ``zenoh``: tandem's DriveCmd on ``tandem/<dep>/<ugv>/cmd/drive``;
 - ``ros2``: as a ROS 2 robot on rmw_zenoh: it stands in for the robot's Zenoh router on
-  ``[ugv.ros2] router``, subscribes Twist or AckermannDriveStamped on ``topic`` and
+  ``[ugv.ros2] router``, subscribes Twist or AckermannDriveStamped on ``topic`` (as the
+  node ``car_node_name``, the one the GCS's link believes) and
   publishes nav_msgs/Odometry on ``odom_topic`` (:mod:`gcs.adapters.links.ros2`);
 - ``mavlink``: as an ArduPilot-Rover-like autopilot on ``[ugv.mavlink] url`` (UDP):
   HEARTBEAT (MAV_TYPE_GROUND_ROVER, Rover custom modes, HOLD at boot), DO_SET_MODE,
@@ -97,7 +98,7 @@ class _Ros2Drive:
         self.rejected_nonfinite = 0
         self._n = 0
         self.node = ros2.Ros2Node(endpoint=r.router, mode="router", domain_id=r.domain_id,
-                                  node_name=f"{cfg.ugv.name}_base").__enter__()
+                                  node_name=r.car_node_name).__enter__()
         try:
             self._sub = self.node.subscribe(r.topic, self.msgtype, depth=_DRIVE_QUEUE_DEPTH)
             self._odom = self.node.publisher(r.odom_topic, ros2.ODOMETRY) if r.odom_topic else None

@@ -30,6 +30,7 @@ import logging
 import math
 import secrets
 import struct
+import threading
 import time
 from collections import deque
 from dataclasses import dataclass
@@ -64,6 +65,11 @@ ADMIN_SPACE = "@ros2_lv"
 DEFAULT_QOS = "::,10:,:,:,,"
 """rmw_zenoh's compact QoS of a default profile (reliable, volatile, keep last 10)."""
 GID_LEN = 16
+_REOPEN_EVERY_S = 0.5
+"""The link's retry of a car's router that did not answer."""
+STOP_REPEATS = 5
+STOP_SPACING_S = 0.01
+"""On close: this many drive messages of speed 0, this far apart."""
 _ATTACHMENT = struct.Struct("<qqB")
 
 
@@ -116,6 +122,13 @@ def endpoint_token_key(
     """``kind``: ``MP`` (publisher) or ``MS`` (subscription)."""
     return (f"{ADMIN_SPACE}/{domain_id}/{zid}/{node_id}/{entity_id}/{kind}/%/{mangle(namespace)}/{node}/"
             f"{mangle(topic)}/{dds_type_name(msgtype)}/{type_hash(msgtype)}/{qos}")
+
+
+def token_node_name(key: str) -> str | None:
+    """The node name of an endpoint or node liveliness token (the chunk after the
+    mangled namespace: ``@ros2_lv/<domain>/<zid>/<nid>/<eid>/<kind>/<enclave>/<ns>/<node>/...``)."""
+    parts = key.split("/")
+    return parts[8] if len(parts) > 8 and parts[0] == ADMIN_SPACE else None
 
 
 @dataclass(frozen=True)
@@ -263,16 +276,26 @@ class Ros2Subscription:
 
 
 class Ros2Publisher:
-    def __init__(self, pub, msgtype: str, gid: bytes) -> None:
+    def __init__(self, pub, msgtype: str, gid: bytes, *, session: zenoh.Session, key: str) -> None:
         self._pub = pub
+        self._session = session
+        self.key = key
         self.msgtype = msgtype
         self.gid = gid
         self.seq = 0
 
-    def publish(self, message) -> None:
+    def publish(self, message, *, block: bool = False) -> None:
+        """One sample. ``block``: this one waits for room rather than being dropped under
+        congestion, at real-time priority (a stop must arrive; it is not late by then)."""
         self.seq += 1
         att = Attachment(self.seq, time.time_ns(), self.gid).encode()
-        self._pub.put(serialize(message, self.msgtype), attachment=att)
+        payload = serialize(message, self.msgtype)
+        if block:
+            # Same key, GID and sequence as the publisher's samples: one ROS 2 publisher.
+            self._session.put(self.key, payload, attachment=att, congestion_control=zenoh.CongestionControl.BLOCK,
+                              priority=zenoh.Priority.REAL_TIME, express=True)
+        else:
+            self._pub.put(payload, attachment=att)
 
 
 class Ros2Graph:
@@ -292,24 +315,32 @@ class Ros2Graph:
                 self.tokens.discard(key)
         return self.tokens
 
-    def endpoints(self, kind: str, topic: str, msgtype: str) -> list[str]:
-        """Present tokens of ``kind`` (MP/MS) on ``topic`` with ``msgtype`` (and its hash)."""
+    def endpoints(self, kind: str, topic: str, msgtype: str, *, node: str | None = None) -> list[str]:
+        """Present tokens of ``kind`` (MP/MS) on ``topic`` with ``msgtype`` (and its hash);
+        ``node``: of the node of that name only."""
         tail = f"/{mangle(topic)}/{dds_type_name(msgtype)}/{type_hash(msgtype)}/"
-        return [k for k in self.poll() if f"/{kind}/" in k and tail in k]
+        found = [k for k in self.poll() if f"/{kind}/" in k and tail in k]
+        if node is not None:
+            found = [k for k in found if token_node_name(k) == node]
+        return found
 
 
 class Ros2Node:
     """One Zenoh session with one ROS 2 node on it; a context manager (on exit every
     token, publisher and subscriber is undeclared and the session closed).
 
-    ``mode="peer"`` connects to ``endpoint`` (the GCS to a robot's rmw_zenohd, as an
-    rmw_zenoh node does) and listens nowhere: what it exchanges with the robot's nodes
-    goes through that router. A peer (not a client) opens while the router is still
-    down and keeps retrying. ``mode="router"`` listens there (the simulated car stands
-    in for its own router)."""
+    ``mode="client"`` connects to ``endpoint`` (the GCS to a robot's rmw_zenohd, as
+    rmw_zenoh's README has a remote host's RViz do) and listens nowhere: the router
+    forwards everything between a client and the robot's nodes. A peer would not do:
+    rmw_zenohd does not broker between peers (``peers_failover_brokering`` off, ros2/rmw_zenoh
+    #341; zenoh 1.x does not either), and the robot's nodes listen on its localhost only,
+    so a peer elsewhere would hear nothing. A client's open fails while the router is
+    down (the caller retries: :class:`Ros2UgvLink`). ``mode="peer"`` connects there too
+    and keeps retrying (a node on the router's host). ``mode="router"`` listens there
+    (the simulated car stands in for its own router)."""
 
     def __init__(self, *, endpoint: str, mode: str, domain_id: int, node_name: str, namespace: str = "") -> None:
-        if mode not in ("router", "peer"):
+        if mode not in ("router", "peer", "client"):
             raise ValueError(f"mode {mode!r}")
         self.endpoint = endpoint
         self.mode = mode
@@ -334,10 +365,11 @@ class Ros2Node:
             # A car that boots after the GCS: keep trying, soon (not zenoh's 4 s backoff).
             conf.insert_json5("connect/retry", json.dumps({"period_init_ms": 250, "period_max_ms": 1000,
                                                            "period_increase_factor": 2}))
-            # Open even when the router is not up yet (the link then reports the car
-            # lost) and keep retrying: with a timeout of 0 zenoh 1.x tried only once.
+            # A peer opens even when the router is not up yet and keeps retrying (with a
+            # timeout of 0 zenoh 1.x tried only once); a client's open fails after this.
             conf.insert_json5("connect/timeout_ms", "300")
-            conf.insert_json5("connect/exit_on_failure", "false")
+            if self.mode == "peer":
+                conf.insert_json5("connect/exit_on_failure", "false")
         return conf
 
     def __enter__(self) -> Ros2Node:
@@ -391,7 +423,7 @@ class Ros2Node:
         self._entities.append(pub)
         self._token(endpoint_token_key(self.domain_id, self.zid, self.node_id, self._entity_id(), "MP",
                                        self.node_name, topic, msgtype, namespace=self.namespace))
-        return Ros2Publisher(pub, msgtype, secrets.token_bytes(GID_LEN))
+        return Ros2Publisher(pub, msgtype, secrets.token_bytes(GID_LEN), session=self.session, key=key)
 
     def subscribe(self, topic: str, msgtype: str, *, depth: int = 16) -> Ros2Subscription:
         """A ROS 2 subscription (MS token); keeps the newest ``depth`` samples."""
@@ -416,13 +448,23 @@ class Ros2Node:
 class Ros2UgvLink:
     """The UGV as a ROS 2 robot (:class:`~gcs.core.interfaces.UgvLink`), from ``[ugv.ros2]``.
 
-    Drive commands go out as Twist or AckermannDriveStamped on ``topic``. The car is
-    judged alive on this host's clock: with ``odom_topic``, while its Odometry keeps
-    arriving (within ``odom_timeout_s``), and its speed is the odometry's forward speed;
-    without, while a subscription of our type to ``topic`` is in the ROS graph (the
-    car's node is up and listening), and its speed is unknown (NaN: mocap's is used).
-    The car's own deadman (it stops when commands stop) is the car's: ROS 2 messages
-    carry no validity.
+    A Zenoh client of the car's router (:class:`Ros2Node`), opened at construction and,
+    while the router does not answer, again every half second (the car counts lost
+    meanwhile). Drive commands go out as Twist or AckermannDriveStamped on ``topic``, speed clipped to
+    ``[ugv] speed_max_mps`` and steering to ``steer_limit_rad``. The car is judged alive
+    on this host's clock: with ``odom_topic``, while its Odometry keeps arriving (within
+    ``odom_timeout_s``), and its speed is the odometry's forward speed; without, while a
+    subscription of our type to ``topic`` by the node ``car_node_name`` is in the ROS
+    graph (the car's node is up and listening), and its speed is unknown (NaN: mocap's is
+    used). The car's own deadman (it stops when commands stop) is the car's: ROS 2
+    messages carry no validity.
+
+    The odometry is locked to one publisher: the GID in the attachment of the first
+    sample. A sample from another GID, or a second publisher's token on ``odom_topic``,
+    is a refusal (:attr:`refusal`, logged once): the car counts lost from then on, as
+    the MAVLink links refuse two vehicles with one sysid, since which of them is the car
+    is unknown. Unauthenticated (the robot's own network): it guards against mistakes (a
+    replayed bag, a second robot, a test publisher), not against an attacker.
     """
 
     def __init__(self, cfg) -> None:
@@ -432,50 +474,132 @@ class Ros2UgvLink:
         self.msg = r.msg
         self.msgtype = MSG_TYPES[r.msg]
         self.topic = r.topic
+        self.odom_topic = r.odom_topic
+        self.car_node_name = r.car_node_name
         self.wheelbase_m = u.wheelbase_m
         self.steer_limit_rad = u.steer_limit_rad
+        self.speed_max_mps = u.speed_max_mps
         self.odom_timeout_ns = int(r.odom_timeout_s * 1e9)
         self.rejected = 0
-        self.node = Ros2Node(endpoint=r.router, mode="peer", domain_id=r.domain_id, node_name=r.node_name)
-        self.node.__enter__()
-        try:
-            self._pub = self.node.publisher(r.topic, self.msgtype, command=True)
-            self._odom = self.node.subscribe(r.odom_topic, ODOMETRY, depth=8) if r.odom_topic else None
-            self._graph = self.node.graph()
-        except BaseException:
-            self.node.close()
-            raise
+        """Non-finite commands, not sent."""
+        self.clipped = 0
+        """Commands sent with their speed or steering clipped to the car's limits."""
+        self.odom_unattributed = 0
+        """Odometry samples without an rmw_zenoh attachment (no GID): not used."""
+        self.refusal: str | None = None
+        self.unsent = 0
+        """Commands dropped while the car's router did not answer yet."""
+        self._odom_gid: bytes | None = None
         self._odom_speed = math.nan
         self._odom_arrival_ns: int | None = None
+        self._router, self._domain_id, self._node_name = r.router, r.domain_id, r.node_name
+        self.ready = False
+        """The session to the car's router is open (set once, by whichever thread opened it)."""
+        self._closed = threading.Event()
+        self._opener: threading.Thread | None = None
+        if not self._open():
+            log.warning("ugv %s: the car's router %s does not answer: retrying every %.1f s, the car counts lost",
+                        self.name, r.router, _REOPEN_EVERY_S)
+            self._opener = threading.Thread(target=self._keep_opening, name=f"ros2-open-{self.name}", daemon=True)
+            self._opener.start()
+
+    def _open(self) -> bool:
+        """One attempt at the client session and its entities; True once open."""
+        node = Ros2Node(endpoint=self._router, mode="client", domain_id=self._domain_id, node_name=self._node_name)
+        try:
+            node.__enter__()
+        except zenoh.ZError:
+            return False
+        try:
+            pub = node.publisher(self.topic, self.msgtype, command=True)
+            odom = node.subscribe(self.odom_topic, ODOMETRY, depth=8) if self.odom_topic else None
+            graph = node.graph()
+        except BaseException:
+            node.close()
+            raise
+        self.node, self._pub, self._odom, self._graph = node, pub, odom, graph
+        self.ready = True  # last: the loop's thread reads the entities only after this
+        return True
+
+    def _keep_opening(self) -> None:
+        while not self._closed.wait(_REOPEN_EVERY_S):
+            if self._open():  # close() joins this thread before it looks at `ready`
+                log.info("ugv %s: the car's router %s answered", self.name, self._router)
+                return
 
     @property
     def seq(self) -> int:
-        return self._pub.seq
+        return self._pub.seq if self.ready else 0
 
     def close(self) -> None:
-        self.node.close()
+        """Stops first, whatever the car's state: a few, blocking rather than dropped
+        under congestion (the car's deadman is the last resort, not the plan)."""
+        self._closed.set()
+        if self._opener is not None:
+            self._opener.join(5.0)
+        if not self.ready:
+            return  # never reached the car: nothing to stop, nothing to close
+        try:
+            for i in range(STOP_REPEATS):
+                if i:
+                    time.sleep(STOP_SPACING_S)
+                self._pub.publish(self._message(DriveCommand(0.0, 0.0)), block=True)
+        except zenoh.ZError:
+            log.exception("ugv %s: the stop commands could not be sent", self.name)
+        finally:
+            self.node.close()
+
+    def _message(self, cmd: DriveCommand):
+        return drive_message(self.msg, cmd, wheelbase_m=self.wheelbase_m, t_unix_ns=time.time_ns())
 
     def send_drive(self, t_ns: int, cmd: DriveCommand) -> None:
         if not (math.isfinite(cmd.speed_mps) and math.isfinite(cmd.steer_rad)):
             self.rejected += 1  # NaN never reaches an actuator; the car's deadman stops it
             return
+        speed = min(max(cmd.speed_mps, -self.speed_max_mps), self.speed_max_mps)
         # tan() grows without bound near pi/2: the car's limit bounds it first.
         steer = min(max(cmd.steer_rad, -self.steer_limit_rad), self.steer_limit_rad)
-        msg = drive_message(self.msg, DriveCommand(cmd.speed_mps, steer), wheelbase_m=self.wheelbase_m,
-                            t_unix_ns=time.time_ns())
-        self._pub.publish(msg)
+        if speed != cmd.speed_mps or steer != cmd.steer_rad:
+            self.clipped += 1
+        if not self.ready:
+            self.unsent += 1
+            return
+        self._pub.publish(self._message(DriveCommand(speed, steer)))
+
+    def _refuse(self, reason: str) -> None:
+        if self.refusal is None:
+            self.refusal = reason
+            log.error("ugv %s: refused: %s; the car counts lost", self.name, reason)
 
     def ugv_status(self, now_ns: int) -> UgvStatus:
+        if not self.ready:
+            return UgvStatus(alive=False, speed_mps=math.nan)
         if self._odom is not None:
             for r in self._odom.drain():
+                if r.attachment is None:
+                    self.odom_unattributed += 1  # no GID: cannot be told from a stranger's
+                    continue
+                if self._odom_gid is None:
+                    self._odom_gid = r.attachment.gid
+                elif r.attachment.gid != self._odom_gid:
+                    self._refuse(f"two publishers of Odometry on {self.odom_topic} (GIDs {self._odom_gid.hex()} "
+                                 f"and {r.attachment.gid.hex()}): which one is the car is unknown")
                 v = float(r.message.twist.twist.linear.x)
                 if math.isfinite(v):
                     self._odom_speed, self._odom_arrival_ns = v, r.arrival_ns
+            publishers = self._graph.endpoints("MP", self.odom_topic, ODOMETRY)
+            if len(publishers) > 1:
+                nodes = sorted({token_node_name(k) or "?" for k in publishers})
+                self._refuse(f"{len(publishers)} Odometry publishers on {self.odom_topic} in the ROS graph "
+                             f"(nodes {', '.join(nodes)}): which one is the car is unknown")
+            if self.refusal is not None:
+                return UgvStatus(alive=False, speed_mps=math.nan)
             fresh = self._odom_arrival_ns is not None and now_ns - self._odom_arrival_ns <= self.odom_timeout_ns
             return UgvStatus(alive=fresh, speed_mps=self._odom_speed if fresh else math.nan)
-        alive = bool(self._graph.endpoints("MS", self.topic, self.msgtype))
+        # Only the car's own node listening counts: `ros2 topic echo` subscribes too.
+        alive = bool(self._graph.endpoints("MS", self.topic, self.msgtype, node=self.car_node_name))
         return UgvStatus(alive=alive, speed_mps=math.nan)
 
     @property
     def odom_malformed(self) -> int:
-        return self._odom.malformed if self._odom is not None else 0
+        return self._odom.malformed if self.ready and self._odom is not None else 0

@@ -7,15 +7,17 @@ used (:data:`SPEED_YAW_RATE_MASK`), the way ArduPilot Rover's GUIDED mode takes 
 and turn rate. The yaw rate comes from the one steering law (eq. 1,
 :mod:`gcs.adapters.links.steering`), converted at this boundary from ENU
 (counter-clockwise) to NED (clockwise). It goes out at the station's setpoint rate (one
-per cycle); the rover's own deadman stops it when they stop (ArduPilot: GUID_TIMEOUT;
-the simulated rover: ``[ugv] command_valid_for_ms`` from arrival).
+per cycle), speed clipped to ``[ugv] speed_max_mps`` and steering to ``steer_limit_rad``;
+the rover's own deadman stops it when they stop (ArduPilot Rover's GUIDED: a fixed 3 s
+without a new target, docs/ugv_links.md; the simulated rover: ``[ugv]
+command_valid_for_ms`` from arrival).
 
 The transport, signing, heartbeats, mode and arm commands are those of the UAV links
 (:class:`~gcs.adapters.links.mavlink.link.MavlinkLink`, same ``[mavlink]`` key): the car
-is alive while its HEARTBEAT keeps arriving on this host's clock, its speed is
-VFR_HUD's groundspeed while fresh. Once the heartbeat is seen the link asks for GUIDED
-(OFFBOARD on PX4) and arms, and asks again while the rover is in another mode or
-disarmed; on close it sends a stop and disarms.
+is alive while its HEARTBEAT keeps arriving on this host's clock and the link has not
+let it go (:class:`MavlinkUgvLink`: engaged once, at the first drive command that
+moves; an operator's takeover is respected), its speed is VFR_HUD's groundspeed while
+fresh. On close it sends stops, and disarms a rover it armed.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import os
 
 os.environ["MAVLINK20"] = "1"
 
+import logging
 import math
 import time
 from typing import NamedTuple
@@ -32,7 +35,9 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.adapters.links.mavlink.link import MavlinkLink
 from gcs.adapters.links.steering import yaw_rate_from_steer
-from gcs.core.interfaces import DriveCommand, UgvStatus
+from gcs.core.interfaces import DriveCommand, UavStatus, UgvStatus
+
+log = logging.getLogger("tandem.ugv")
 
 _T = mavlink2
 SPEED_YAW_RATE_MASK = (
@@ -50,7 +55,10 @@ VFR_HUD_HZ = 20.0
 SPEED_MAX_AGE_S = 0.3
 """An older VFR_HUD is not used (the station falls back to mocap's speed)."""
 _REQUEST_EVERY_S = 1.0
-"""Mode/arm requests, and the stream request, at most this often."""
+"""A failed stream request is asked again at most this often."""
+STOP_REPEATS = 5
+STOP_SPACING_S = 0.01
+"""On close: this many setpoints of speed 0, this far apart (a datagram can be lost)."""
 
 
 class SpeedYawRate(NamedTuple):
@@ -87,13 +95,26 @@ def decode_speed_yaw_rate(msg) -> SpeedYawRate:
 
 class MavlinkUgvLink:
     """:class:`~gcs.core.interfaces.UgvLink` over MAVLink, from ``[ugv.mavlink]`` and
-    ``[mavlink]``. Opens at construction; :meth:`close` stops, disarms and closes."""
+    ``[mavlink]``. Opens at construction; :meth:`close` stops (always), disarms (only a
+    rover this link armed and still holds) and closes.
+
+    Engagement, once: the rover is left in whatever mode and arm state it is in until
+    the first drive command with a nonzero speed (the station sends speed 0 until the
+    mission is under way: preflight, halt and close never engage). Then the link asks
+    for GUIDED (OFFBOARD on PX4) and, if the rover is disarmed, arms it, once each (the
+    link's own retries cover a lost datagram). After the rover has been seen in that
+    mode and armed, it leaving the mode or disarming is the operator taking the car over
+    (an RC switch, another GCS): the link stops sending setpoints, never asks for the mode
+    or the arm again, reports the car not alive (the station's ``ugv_lost`` failsafe
+    lands the UAVs) and says so once in the log. A refused or unanswered engagement ends
+    the same way."""
 
     def __init__(self, cfg, *, signing_key: bytes | None, tlog_path=None) -> None:
         u, m = cfg.ugv, cfg.mavlink
         self.name = u.name
         self.wheelbase_m = u.wheelbase_m
         self.steer_limit_rad = u.steer_limit_rad
+        self.speed_max_mps = u.speed_max_mps
         self.link = MavlinkLink(
             u.mavlink.url,
             target_system=u.mavlink.sysid,
@@ -106,16 +127,33 @@ class MavlinkUgvLink:
             name=u.name,
             tlog_path=tlog_path,
         ).open()
+        # The acks (every retry), then a heartbeat that shows the new mode and arm state.
+        self._engage_timeout_ns = int((m.command_timeout_s * (m.command_retries + 1) + m.heartbeat_timeout_s) * 1e9)
         self.seq = 0
         self.rejected = 0
+        """Non-finite commands, not sent."""
+        self.clipped = 0
+        """Commands sent with their speed or steering clipped to the car's limits."""
+        self.state = "idle"
+        """``idle`` (never engaged), ``engaging``, ``engaged``, ``released`` (taken over
+        by an operator, or the engagement failed: see :attr:`released_reason`)."""
+        self.released_reason: str | None = None
+        self._armed_by_us = False
         self._t0_ns = time.monotonic_ns()
         self._pending: list = []
-        self._next_request_ns = 0
-        self._stream_requested = False
+        self._engage_deadline_ns = 0
+        self._stream: object | None = None
+        self._next_stream_ns = 0
 
     def close(self) -> None:
-        if self.link.uav_status().connected:
+        # Whatever the state and the heartbeat: UDP needs no connection, and one stop can
+        # be lost. A rover the operator took over is left to the operator (a setpoint of
+        # 0 is ignored outside GUIDED); one this link armed is disarmed.
+        for i in range(STOP_REPEATS):
+            if i:
+                time.sleep(STOP_SPACING_S)
             self._send(DriveCommand(0.0, 0.0))
+        if self._armed_by_us and self.state != "released":
             self.link.disarm().wait(1.0)
         self.link.close()
 
@@ -128,43 +166,74 @@ class MavlinkUgvLink:
         # The UAV links' setpoint path (one signed datagram, counted in setpoints_sent).
         return self.link._send_setpoint(msg)
 
-    def _engage(self, now_ns: int) -> None:
-        """GUIDED/OFFBOARD and armed, asked again while the rover is not, never faster
-        than every second and never while the previous requests are unanswered."""
-        if now_ns < self._next_request_ns or any(not h.done for h in self._pending):
-            return
-        st = self.link.uav_status()
-        if not st.connected:
-            return
-        self._next_request_ns = now_ns + int(_REQUEST_EVERY_S * 1e9)
+    def _release(self, reason: str) -> None:
+        self.state = "released"
+        self.released_reason = reason
+        log.error("ugv %s: %s: no more setpoints, the car counts lost", self.name, reason)
+
+    def _update(self, st: UavStatus, now_ns: int) -> None:
+        """The engagement's progress and the takeover watch, from the newest heartbeat."""
+        # The speed stream changes no behaviour of the rover: asked for as soon as it answers.
+        if st.connected and now_ns >= self._next_stream_ns and (
+                self._stream is None or (self._stream.done and not self._stream.ok)):
+            self._next_stream_ns = now_ns + int(_REQUEST_EVERY_S * 1e9)
+            self._stream = self.link.set_message_interval(mavlink2.MAVLINK_MSG_ID_VFR_HUD, VFR_HUD_HZ)
+        if self.state == "engaging":
+            failed = next((h for h in self._pending if h.done and not h.ok), None)
+            if st.connected and st.offboard and st.armed:
+                self.state = "engaged"
+                log.info("ugv %s: engaged (%s, armed)", self.name, st.mode or "setpoint mode")
+            elif failed is not None:
+                self._release(f"the rover refused {failed.name} ({failed.error})")
+            elif now_ns >= self._engage_deadline_ns:
+                self._release(f"the rover was not in its setpoint mode and armed "
+                              f"{self._engage_timeout_ns / 1e9:.1f} s after the requests")
+        elif self.state == "engaged" and st.connected and not (st.offboard and st.armed):
+            what = "disarmed" if not st.armed else f"left its setpoint mode (now {st.mode or '?'})"
+            self._release(f"the rover {what} without the GCS asking: an operator took the car over")
+
+    def _engage(self, st: UavStatus, now_ns: int) -> None:
+        self.state = "engaging"
+        self._engage_deadline_ns = now_ns + self._engage_timeout_ns
         self._pending = []
-        if not self._stream_requested:
-            self._pending.append(self.link.set_message_interval(mavlink2.MAVLINK_MSG_ID_VFR_HUD, VFR_HUD_HZ))
-            self._stream_requested = True
         if not st.offboard:
             self._pending.append(self.link.set_mode_offboard())
-        elif not st.armed:
+        if not st.armed:
+            self._armed_by_us = True
             self._pending.append(self.link.arm())
+        log.info("ugv %s: first drive command: engaging (%s)", self.name,
+                 ", ".join(h.name for h in self._pending) or "already in its setpoint mode and armed")
 
     def send_drive(self, t_ns: int, cmd: DriveCommand) -> None:
-        self._engage(time.monotonic_ns())
+        now = time.monotonic_ns()
+        st = self.link.uav_status()
+        self._update(st, now)
+        if self.state == "released":
+            return  # the operator's car now, or one that would not engage: hands off
         if not (math.isfinite(cmd.speed_mps) and math.isfinite(cmd.steer_rad)):
             self.rejected += 1  # NaN never reaches an actuator; the rover's deadman stops it
             return
+        speed = min(max(cmd.speed_mps, -self.speed_max_mps), self.speed_max_mps)
         steer = min(max(cmd.steer_rad, -self.steer_limit_rad), self.steer_limit_rad)
-        if self._send(DriveCommand(cmd.speed_mps, steer)):
+        if speed != cmd.speed_mps or steer != cmd.steer_rad:
+            self.clipped += 1
+        if self.state == "idle" and speed != 0.0 and st.connected:
+            self._engage(st, now)
+        if self._send(DriveCommand(speed, steer)):
             self.seq += 1
 
     def ugv_status(self, now_ns: int) -> UgvStatus:
         st = self.link.uav_status()
+        self._update(st, time.monotonic_ns())
+        alive = st.connected and self.state != "released"
         hud = self.link.message("VFR_HUD")
         fresh = hud is not None and self.link.message_age_s("VFR_HUD") <= SPEED_MAX_AGE_S
         # VFR_HUD's groundspeed has no sign: right for a leader that only drives forward.
-        speed = float(hud.groundspeed) if fresh and st.connected else math.nan
-        return UgvStatus(alive=st.connected, speed_mps=speed if math.isfinite(speed) else math.nan)
+        speed = float(hud.groundspeed) if fresh and alive else math.nan
+        return UgvStatus(alive=alive, speed_mps=speed if math.isfinite(speed) else math.nan)
 
     @property
     def engaged(self) -> bool:
         """In the setpoint mode and armed (what the station needs to drive)."""
         st = self.link.uav_status()
-        return st.connected and st.offboard and st.armed
+        return self.state == "engaged" and st.connected and st.offboard and st.armed
