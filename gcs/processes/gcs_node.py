@@ -57,6 +57,14 @@ _STATUS_HZ = 5.0
 _SWITCH_INTERVAL_S = 0.0005
 
 
+# How each [ugv] link judges the car alive (gcs/adapters/links/ugv.py), for preflight's line.
+_UGV_ALIVE = {
+    "zenoh": "its Zenoh liveliness token",
+    "ros2": "Odometry from the locked publisher, or the car node's subscription",
+    "mavlink": "its HEARTBEAT",
+}
+
+
 @dataclass
 class GcsResult:
     completed: bool
@@ -400,6 +408,7 @@ class Gcs:
         }
 
     def _preflight_missing(self, t: float, links, ugv_link, now_ns: int) -> str:
+        """What preflight still waits for, in words an operator can act on."""
         missing = []
         for b, est in self.station.estimators.items():
             if not est.estimate(t).healthy:
@@ -408,7 +417,7 @@ class Gcs:
             if not link.uav_status().connected:
                 missing.append(f"{n}'s heartbeat at {link.url if hasattr(link, 'url') else '?'}")
         if not ugv_link.ugv_status(now_ns).alive:
-            missing.append(f"{self.cfg.ugv.name}'s liveliness on Zenoh")
+            missing.append(f"{self.cfg.ugv.name} alive on its {self.cfg.ugv.link} link ({_UGV_ALIVE[self.cfg.ugv.link]})")
         return ", ".join(missing) or "the operator's Start"
 
     def _publish_status(self, pub, now_ns: int, out: StationOutput, uav_status, ugv_alive: bool) -> None:
