@@ -17,6 +17,7 @@ import heapq
 import math
 import pathlib
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -150,6 +151,13 @@ def simulate(
     bar).
     """
     seed = cfg.sim.seed if seed is None else seed
+    # The in-process links hand setpoints to the autopilot without MAVLink, so there is
+    # no ArduPilot handshake (EKF origin, GUID_OPTIONS) to fly: say so rather than fly
+    # PX4 under an ArduPilot name. `tandem run` / `tandem sim` fly that flavour.
+    other = [f.name for f in cfg.team.followers if getattr(f, "autopilot", "px4") != "px4"]
+    if other:
+        warnings.warn(f"tandem simulate flies {', '.join(other)} with the PX4 flavour in process; "
+                      "autopilot = \"ardupilot\" is flown by tandem run and tandem sim", stacklevel=2)
     ss = np.random.SeedSequence(seed)
     n_uav = len(cfg.team.followers)
     ss_mocap, *ss_uavs = ss.spawn(1 + n_uav)

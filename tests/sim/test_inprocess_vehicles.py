@@ -183,3 +183,15 @@ def test_vision_loss_while_moving_brakes_before_it_descends(cfg):
     assert end[2] < 0.02
     assert math.hypot(end[0] - here[0], end[1] - here[1]) < 0.6
     assert max(-s[2] for s in samples) <= 0.7
+
+
+def test_simulate_warns_that_it_flies_an_ardupilot_follower_as_px4():
+    # The in-process links have no MAVLink handshake to fly the ArduPilot flavour with:
+    # the run must say so instead of silently flying PX4 under that name.
+    import msgspec
+
+    cfg = load_config()
+    f = msgspec.structs.replace(cfg.team.followers[0], autopilot="ardupilot")
+    cfg = msgspec.structs.replace(cfg, team=msgspec.structs.replace(cfg.team, followers=[f]))
+    with pytest.warns(UserWarning, match=r"uav1 with the PX4 flavour"):
+        simulate(cfg, seed=1)
