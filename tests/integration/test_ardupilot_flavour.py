@@ -46,7 +46,11 @@ def test_link_sets_up_and_drives_the_simulated_ardupilot(ardupilot_uav, mav_clie
         wait_until(lambda: link.origin_confirmed and link.thrust_is_thrust, 10.0, "the ArduPilot setup")
         h = link.get_param("GUID_OPTIONS")
         assert h.wait(2.0) and h.ok and int(h.value) & 8
-        for name, value in (("FS_GCS_ENABLE", 5), ("FS_GCS_TIMEOUT", 5.0), ("GUID_TIMEOUT", 3.0), ("EK3_SRC1_POSXY", 6)):
+        # GUID_TIMEOUT: the config's [sim.uav] ardupilot_params (0.5 s), over ArduCopter's 3 s.
+        guid_timeout = cfg.sim.uav.ardupilot_params["GUID_TIMEOUT"]
+        assert guid_timeout == 0.5
+        for name, value in (("FS_GCS_ENABLE", 5), ("FS_GCS_TIMEOUT", 5.0), ("GUID_TIMEOUT", guid_timeout),
+                            ("EK3_SRC1_POSXY", 6)):
             h = link.get_param(name)
             assert h.wait(2.0) and h.ok and h.value == value, (name, h)
         # Vision counts only after the origin: the vehicle now has a position.
