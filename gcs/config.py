@@ -524,6 +524,14 @@ class Zenoh(_S):
                 raise ValueError(f"direct_endpoints: {ep!r}: only unixsock-stream/PATH (same host)")
         if self.direct_endpoints and self.security.mode == "usrpwd" and not self.security.direct_dictionary_file:
             raise ValueError("direct_endpoints with security usrpwd needs security.direct_dictionary_file")
+        # ... so the GCS must have no other listener, and its link to the hub must not be
+        # a unixsock-stream one (zenoh_security.direct_access_control).
+        if self.direct_endpoints and self.node_listen:
+            raise ValueError("`node_listen`: must be [] with direct_endpoints (the GCS's access rules would take "
+                             "a session on a node_listen endpoint for its link to the hub)")
+        if self.direct_endpoints and any(ep.startswith("unixsock-stream/") for ep in self.connect):
+            raise ValueError("`connect`: no unixsock-stream endpoint with direct_endpoints (the GCS tells its "
+                             "link to the hub from the direct ones by protocol)")
         # hub = "router" with security per_run: `tandem router --config F` writes the
         # credentials and the config its clients use (tandem run refuses to make its own:
         # the router would not know them).

@@ -53,6 +53,9 @@ class ZenohSettings:
     role: str = ""
     name: str | None = None
     """The instance of a role with one user per instance (a UAV); None: the Bus's node."""
+    autoconnect: bool = True
+    """False: never connect to what scouting or gossip finds, only to ``connect`` (the
+    GCS with direct endpoints: its access rules trust its own outgoing links)."""
 
     def to_zenoh(self, *, node: str | None = None) -> zenoh.Config:
         conf = zenoh.Config()
@@ -63,6 +66,10 @@ class ZenohSettings:
         conf.insert_json5("listen/endpoints", json.dumps(listen))
         conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        if not self.autoconnect:
+            off = json.dumps({"router": [], "peer": []})
+            conf.insert_json5("scouting/multicast/autoconnect", off)
+            conf.insert_json5("scouting/gossip/autoconnect", off)
         if self.mode == "router":
             # The hub may start after the vehicles (tandem run starts them first): keep
             # retrying, and soon, so a late hub costs ~0.5 s, not zenoh's 4 s backoff.
@@ -290,9 +297,12 @@ def zenoh_settings(cfg: Config, *, role: str, name: str | None = None) -> ZenohS
     if role == z.hub:
         return ZenohSettings(listen=tuple(z.gcs_listen), connect=(), **common)
     # zenoh.direct_endpoints: the mocap's poses and the GCS's drive commands skip the hub
-    # (zenoh_security.direct_access_control keeps the hub's rules on that link).
-    if role == "gcs":
-        return ZenohSettings(listen=(*z.node_listen, *z.direct_endpoints), connect=tuple(z.connect), **common)
+    # (zenoh_security.direct_access_control keeps the hub's rules on that link). The GCS
+    # then listens on the direct endpoints only: its rules take any link of another
+    # protocol for the one it opened to the hub (the config refuses node_listen beside
+    # direct_endpoints; this holds even for a Config built around that check).
+    if role == "gcs" and z.direct_endpoints:
+        return ZenohSettings(listen=tuple(z.direct_endpoints), connect=tuple(z.connect), autoconnect=False, **common)
     if role in zenoh_security.DIRECT_USERS:
         return ZenohSettings(listen=tuple(z.node_listen), connect=(*z.connect, *z.direct_endpoints), **common)
     return ZenohSettings(listen=tuple(z.node_listen), connect=tuple(z.connect), **common)

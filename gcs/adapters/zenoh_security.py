@@ -31,10 +31,12 @@ or reads the lab's files (usrpwd).
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import pathlib
 import secrets
+import shutil
 import tempfile
 from typing import Any
 
@@ -44,17 +46,16 @@ ROLES = ("gcs", "ugv", "mocap", "uav", "viewer", "supervisor")
 ROUTER = "router"
 """The role of ``tandem router``'s session: always the hub of its network, never a user."""
 
-# Everything but data: subscriptions, queries, liveliness. Allowed for every known user
-# in both directions, on the deployment's keys only.
-_META_MESSAGES = [
-    "declare_subscriber",
-    "declare_queryable",
-    "query",
-    "reply",
-    "liveliness_token",
-    "declare_liveliness_subscriber",
-    "liveliness_query",
-]
+# Reading: subscriptions and liveliness subscriptions (with their history query).
+# Allowed for every known user in both directions, on the deployment's keys only.
+# Queryables, queries and replies are allowed to nobody: no tandem process declares a
+# queryable, and a reply is a way to answer for another node.
+_READ_MESSAGES = ["declare_subscriber", "declare_liveliness_subscriber", "liveliness_query"]
+# A liveliness token says "this node is up" (a UGV counts alive while its token exists,
+# gcs/adapters/zenoh_links.py): each user may declare only its own nodes' tokens
+# (alive_nodes), and the hub hands every token it accepted to every user.
+_TOKEN_MESSAGES = ["liveliness_token"]
+_META_MESSAGES = _READ_MESSAGES + _TOKEN_MESSAGES
 _DATA_MESSAGES = ["put", "delete"]
 
 
@@ -71,6 +72,33 @@ def username(role: str, name: str | None = None) -> str:
 
 def usernames(cfg: Config) -> list[str]:
     return ["gcs", "ugv", "mocap", *(username("uav", f.name) for f in cfg.team.followers), "viewer", "supervisor"]
+
+
+# The Bus node names each user's processes open (Bus(..., node=...)): the keys
+# ``tandem/<dep>/alive/<node>`` whose liveliness token that user may declare.
+# tests/unit/test_zenoh_config.py checks every Bus in gcs/ and vehicles_sim/ against it.
+_FIXED_NODES = {
+    "gcs": ("gcs", "check"),  # `tandem check` in the GCS's place (hub = "gcs") is the gcs user
+    "mocap": ("mocap", "mocap-bridge", "mocap-faulty"),  # mocap_node, mocap_bridge, --inject's faulty mocap
+    "viewer": ("check",),  # `tandem check` as a read-only node
+    "supervisor": ("supervisor",),
+}
+
+
+def alive_nodes(cfg: Config, user: str) -> tuple[str, ...]:
+    """The nodes whose liveliness token a user may declare: the UGV's name for ``ugv``,
+    the follower's name for ``uav-<name>``, the fixed node names of the other roles."""
+    if user == "ugv":
+        return (cfg.ugv.name,)
+    if user.startswith("uav-"):
+        return (user[len("uav-"):],)
+    return _FIXED_NODES.get(user, ())
+
+
+def _token_rule(cfg: Config, user: str) -> dict[str, Any]:
+    root = f"tandem/{cfg.deployment.name}"
+    return {"id": f"{user}-alive", "permission": "allow", "flows": ["ingress"], "messages": _TOKEN_MESSAGES,
+            "key_exprs": [f"{root}/alive/{node}" for node in alive_nodes(cfg, user)]}
 
 
 def password_path(credentials_dir: str | pathlib.Path, user: str) -> pathlib.Path:
@@ -92,17 +120,17 @@ def read_password(credentials_dir: str | pathlib.Path, user: str) -> str:
 
 def access_control(cfg: Config) -> dict[str, Any]:
     """zenoh's ``access_control`` block of the hub: puts are denied unless a rule below
-    allows them for the sender's username; subscriptions and liveliness are allowed on
-    the deployment's keys for every user; everything outside ``tandem/<dep>/**`` is
-    denied."""
+    allows them for the sender's username; subscriptions are allowed on the deployment's
+    keys for every user; a liveliness token only on ``alive/<node>`` of the sender's own
+    nodes (:func:`alive_nodes`); everything outside ``tandem/<dep>/**`` is denied."""
     root = f"tandem/{cfg.deployment.name}"
     ugv = cfg.ugv.name
     rules: list[dict[str, Any]] = [
-        {"id": "meta", "permission": "allow", "flows": ["ingress", "egress"], "messages": _META_MESSAGES,
+        {"id": "read", "permission": "allow", "flows": ["ingress", "egress"], "messages": _READ_MESSAGES,
          "key_exprs": [f"{root}/**"]},
-        # The hub hands every sample it accepted to whoever subscribed: reading is not
-        # what is protected here, injecting is.
-        {"id": "deliver", "permission": "allow", "flows": ["egress"], "messages": _DATA_MESSAGES,
+        # The hub hands every sample and token it accepted to whoever subscribed: reading
+        # is not what is protected here, injecting is.
+        {"id": "deliver", "permission": "allow", "flows": ["egress"], "messages": _DATA_MESSAGES + _TOKEN_MESSAGES,
          "key_exprs": [f"{root}/**"]},
         {"id": "gcs-put", "permission": "allow", "flows": ["ingress"], "messages": _DATA_MESSAGES,
          "key_exprs": [f"{root}/*/cmd/**", f"{root}/gcs/**"]},
@@ -111,24 +139,17 @@ def access_control(cfg: Config) -> dict[str, Any]:
         {"id": "ugv-put", "permission": "allow", "flows": ["ingress"], "messages": _DATA_MESSAGES,
          "key_exprs": [f"{root}/{ugv}/state", f"{root}/sim/{ugv}/**"]},
     ]
-    subjects: list[dict[str, Any]] = [
-        {"id": "everyone", "usernames": usernames(cfg)},
-        {"id": "gcs", "usernames": ["gcs"]},
-        {"id": "mocap", "usernames": ["mocap"]},
-        {"id": "ugv", "usernames": ["ugv"]},
-    ]
-    policies: list[dict[str, Any]] = [
-        {"rules": ["meta", "deliver"], "subjects": ["everyone"]},
-        {"rules": ["gcs-put"], "subjects": ["gcs"]},
-        {"rules": ["mocap-put"], "subjects": ["mocap"]},
-        {"rules": ["ugv-put"], "subjects": ["ugv"]},
-    ]
+    subjects: list[dict[str, Any]] = [{"id": "everyone", "usernames": usernames(cfg)}]
+    policies: list[dict[str, Any]] = [{"rules": ["read", "deliver"], "subjects": ["everyone"]}]
     for f in cfg.team.followers:
-        user = username("uav", f.name)
-        rules.append({"id": f"{user}-put", "permission": "allow", "flows": ["ingress"], "messages": _DATA_MESSAGES,
-                      "key_exprs": [f"{root}/sim/{f.name}/**"]})
+        rules.append({"id": f"{username('uav', f.name)}-put", "permission": "allow", "flows": ["ingress"],
+                      "messages": _DATA_MESSAGES, "key_exprs": [f"{root}/sim/{f.name}/**"]})
+    put_rules = {r["id"] for r in rules}
+    for user in usernames(cfg):
+        rules.append(_token_rule(cfg, user))
         subjects.append({"id": user, "usernames": [user]})
-        policies.append({"rules": [f"{user}-put"], "subjects": [user]})
+        own = [f"{user}-alive"] + ([f"{user}-put"] if f"{user}-put" in put_rules else [])
+        policies.append({"rules": own, "subjects": [user]})
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
 
 
@@ -138,22 +159,30 @@ DIRECT_USERS = ("mocap", "ugv")
 
 def direct_access_control(cfg: Config) -> dict[str, Any]:
     """zenoh's ``access_control`` block of a GCS with ``direct_endpoints``: the mocap and
-    the UGV, authenticated there, may put what the hub lets them put and read what the
-    hub delivers (the hub's own rules, for those two users); the link to the hub (the
-    only one of another protocol than unixsock-stream: the GCS listens on nothing else)
-    carries everything, judged already by the hub. Anything else is denied, so a direct
-    user cannot have the GCS relay, under the GCS's name, what the hub refuses it."""
+    the UGV, authenticated there, may put and declare liveliness tokens as the hub lets
+    them, and read what the hub delivers (the hub's own rules, for those two users); the
+    link to the hub carries everything, judged already by the hub. Anything else is
+    denied, so a direct user cannot have the GCS relay, under the GCS's name, what the
+    hub refuses it.
+
+    The hub's link is told apart by its protocol (the GCS cannot authenticate the hub:
+    usrpwd checks only who opens a link). That is sound because the GCS then listens
+    only on its unixsock-stream direct endpoints (:func:`gcs.adapters.bus.zenoh_settings`)
+    and the config refuses ``node_listen``, multicast scouting or a unixsock-stream
+    ``connect`` beside ``direct_endpoints`` (``gcs.config.Zenoh``): every link of another
+    protocol is one the GCS opened itself, to ``connect``, the hub."""
+    root = f"tandem/{cfg.deployment.name}"
     hub_acl = access_control(cfg)
-    keep = {"meta", "deliver", *(f"{u}-put" for u in DIRECT_USERS)}
+    keep = {"read", "deliver", *(f"{u}-put" for u in DIRECT_USERS), *(f"{u}-alive" for u in DIRECT_USERS)}
     rules = [r for r in hub_acl["rules"] if r["id"] in keep]
     rules.append({"id": "hub-link", "permission": "allow", "flows": ["ingress", "egress"],
-                  "messages": _META_MESSAGES + _DATA_MESSAGES, "key_exprs": ["**"]})
+                  "messages": _META_MESSAGES + _DATA_MESSAGES, "key_exprs": [f"{root}/**"]})
     protocols = sorted({ep.split("/", 1)[0] for ep in cfg.zenoh.connect} or {"tcp"})
     subjects = [{"id": "direct", "usernames": list(DIRECT_USERS)},
                 *({"id": u, "usernames": [u]} for u in DIRECT_USERS),
                 {"id": "hub-link", "link_protocols": protocols}]
-    policies = [{"rules": ["meta", "deliver"], "subjects": ["direct"]},
-                *({"rules": [f"{u}-put"], "subjects": [u]} for u in DIRECT_USERS),
+    policies = [{"rules": ["read", "deliver"], "subjects": ["direct"]},
+                *({"rules": [f"{u}-put", f"{u}-alive"], "subjects": [u]} for u in DIRECT_USERS),
                 {"rules": ["hub-link"], "subjects": ["hub-link"]}]
     return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects, "policies": policies}
 
@@ -239,10 +268,44 @@ def provision_run_credentials(cfg: Config, out_dir: str | pathlib.Path, *, hub: 
     return config_from_dict(d, source="<run config>")
 
 
+_SOCKET_FOLDER_PREFIX = "tandem-zenoh-"
+
+
 def _socket_path(zdir: pathlib.Path) -> str:
-    """The GCS's direct socket in the run's zenoh/ folder (0700), or in the temporary
-    folder when that path is longer than a Unix socket's 108 bytes allow."""
+    """The GCS's direct socket in the run's zenoh/ folder (0700), or, when that path is
+    longer than a Unix socket's sun_path allows (108 bytes), in a fresh private folder
+    (``tempfile.mkdtemp``: 0700, whatever the umask gives the socket itself) that
+    :func:`remove_socket_folder` removes at the end of the run."""
     p = zdir / "gcs.sock"
     if len(str(p)) < 100:
         return str(p)
-    return str(pathlib.Path(tempfile.gettempdir()) / f"tandem-{secrets.token_hex(6)}.sock")
+    return str(pathlib.Path(tempfile.mkdtemp(prefix=_SOCKET_FOLDER_PREFIX)) / "gcs.sock")
+
+
+def socket_folder(cfg: Config) -> pathlib.Path | None:
+    """The private temporary folder :func:`provision_run_credentials` made for the direct
+    socket, or None (no direct endpoint, or its socket is in the run's zenoh/ folder)."""
+    for ep in cfg.zenoh.direct_endpoints:
+        folder = pathlib.Path(ep.split("/", 1)[1]).parent
+        if folder.name.startswith(_SOCKET_FOLDER_PREFIX) and folder.parent == pathlib.Path(tempfile.gettempdir()):
+            return folder
+    return None
+
+
+def remove_socket_folder(cfg: Config) -> None:
+    """Remove the socket's temporary folder, if the run has one (whoever provisioned the
+    run calls this when it ends; the GCS's zenoh has removed the socket by then)."""
+    folder = socket_folder(cfg)
+    if folder is not None:
+        shutil.rmtree(folder, ignore_errors=True)
+
+
+@contextlib.contextmanager
+def socket_folder_removed(cfg: Config):
+    """``with socket_folder_removed(run_cfg):`` around a run: its socket folder, if any,
+    is removed when the block ends, however it ends (put it outermost, so the GCS that
+    listened there has closed first)."""
+    try:
+        yield
+    finally:
+        remove_socket_folder(cfg)

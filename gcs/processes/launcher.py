@@ -35,7 +35,7 @@ import threading
 import time
 from collections.abc import Sequence
 
-from gcs.adapters.zenoh_security import provision_run_credentials
+from gcs.adapters.zenoh_security import provision_run_credentials, socket_folder_removed
 from gcs.config import Config, config_from_dict, config_to_dict, save_config
 
 _PR_SET_PDEATHSIG = 1
@@ -247,7 +247,8 @@ def run_stack(
     stop = stop or threading.Event()
     force = getattr(stop, "force", None) or threading.Event()
     rc = 1
-    with Stack(out_dir) as stack, TeamWatch(run_cfg) as watch:
+    # The direct socket's private temporary folder (a long run path), if any, goes at the end.
+    with socket_folder_removed(run_cfg), Stack(out_dir) as stack, TeamWatch(run_cfg) as watch:
         for name, argv, ready_text in vehicle_commands(cfg_path, run_cfg):
             stack.start(name, argv, ready_text=ready_text)
         gcs_argv = [sys.executable, "-m", "gcs.cli", "gcs", "--config", str(gcs_cfg_path), "--out", str(out_dir)]

@@ -11,7 +11,8 @@ mode = "per_run"`` it writes fresh credentials into ``DIR/zenoh/`` and checks ev
 client against them, enforcing the same put rules by username as ``tandem run``'s hub;
 with ``usrpwd`` it uses the lab's files; with ``none`` it checks nothing, so it refuses
 (exit 2, one line) to listen anywhere but loopback unless ``--insecure`` is given: an
-unauthenticated router on the lab's network lets anyone publish drive commands. Either way it
+unauthenticated router on the lab's network lets anyone publish drive commands. So does
+``access_control = false`` (with per_run or usrpwd): every user could then put anything. Either way it
 writes ``DIR/config.toml``, the config every tandem process then uses: ``hub =
 "router"``, ``mode = "client"``, ``connect`` at this router (a wildcard listen address
 is written as 127.0.0.1: on another host, put the router's address there).
@@ -79,10 +80,18 @@ def serve(cfg: Config, *, listen: list[str], out_dir: pathlib.Path, stop: thread
     from gcs.adapters.bus import router_settings
 
     exposed = [e for e in listen if not is_loopback_endpoint(e)]
-    if cfg.zenoh.security.mode == "none" and exposed and not insecure:
+    sec = cfg.zenoh.security
+    if sec.mode == "none" and exposed and not insecure:
         print(f"tandem router: refusing to listen on {', '.join(exposed)} with [zenoh.security] mode = \"none\" "
               "(anyone on that network could command the vehicles): listen on 127.0.0.1, use mode = "
               "\"per_run\" or \"usrpwd\", or pass --insecure", file=sys.stderr, flush=True)
+        return 2
+    # Authentication without access rules lets every user put anything: the read-only
+    # viewer's credentials would drive the UGV.
+    if sec.mode != "none" and not sec.access_control and exposed and not insecure:
+        print(f"tandem router: refusing to listen on {', '.join(exposed)} with [zenoh.security] access_control = "
+              "false (any user, the read-only viewer too, could command the vehicles): listen on 127.0.0.1, set "
+              "access_control = true, or pass --insecure", file=sys.stderr, flush=True)
         return 2
     out_dir.mkdir(parents=True, exist_ok=True)
     clients = client_config(cfg, listen, out_dir)

@@ -106,3 +106,23 @@ def test_insecure_lets_an_unauthenticated_router_past_the_refusal(tmp_path, writ
     assert not (tmp_path / "a" / "config.toml").exists()  # refused before anything was written
     assert serve(cfg, listen=listen, out_dir=tmp_path / "b", stop=stop, insecure=True) == 2
     assert (tmp_path / "b" / "config.toml").exists()  # got as far as zenoh's own listen
+
+
+@pytest.mark.parametrize("mode", ["per_run", "usrpwd"])
+def test_authentication_without_access_rules_beyond_loopback_is_refused(tmp_path, write_config, mode):
+    # Authenticated but unruled: any user, the read-only viewer too, could put drive
+    # commands. 192.0.2.1 (TEST-NET-1) is no address of this host, so nothing binds.
+    from gcs.processes.router import serve
+
+    security = {"mode": mode, "access_control": False}
+    if mode == "usrpwd":
+        (tmp_path / "creds").mkdir()
+        security["credentials_dir"] = str(tmp_path / "creds")
+    cfg, _ = write_config({"zenoh": {"security": security}})
+    listen = [f"tcp/192.0.2.1:{free_port()}"]
+    stop = threading.Event()
+    stop.set()
+    assert serve(cfg, listen=listen, out_dir=tmp_path / "a", stop=stop) == 2
+    assert not (tmp_path / "a" / "config.toml").exists()  # refused before anything was written
+    assert serve(cfg, listen=listen, out_dir=tmp_path / "b", stop=stop, insecure=True) == 2
+    assert (tmp_path / "b" / "config.toml").exists()  # got as far as zenoh's own listen

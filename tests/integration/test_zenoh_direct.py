@@ -17,7 +17,7 @@ import zenoh
 from gcs.adapters import zenoh_security
 from gcs.adapters.bus import Bus, zenoh_settings
 from gcs.adapters.schemas import DriveCmd, MocapPose, Truth, UgvState
-from gcs.config import Config, load_config
+from gcs.config import Config, ConfigError, config_from_dict, config_to_dict, load_config
 from gcs.processes.launcher import resolve_ports
 from helpers import wait_until as wait_for
 
@@ -29,6 +29,15 @@ IDENT = (1.0, 0.0, 0.0, 0.0)
 
 def secured(tmp_path: pathlib.Path) -> Config:
     return zenoh_security.provision_run_credentials(resolve_ports(load_config()), tmp_path, hub="supervisor")
+
+
+@pytest.fixture
+def run_cfg(tmp_path):
+    """tandem run's secured config; a long tmp_path puts the socket in a private
+    temporary folder, removed afterwards as tandem run removes it."""
+    cfg = secured(tmp_path)
+    yield cfg
+    zenoh_security.remove_socket_folder(cfg)
 
 
 def bus(cfg: Config, role: str, node: str | None = None) -> Bus:
@@ -56,11 +65,11 @@ def drive(seq: int) -> DriveCmd:
     return DriveCmd(t_ns=time.monotonic_ns(), seq=seq, speed_mps=1.0, steer_rad=0.3, valid_for_ms=500)
 
 
-def test_run_credentials_give_the_gcs_a_private_socket_for_mocap_and_ugv_only(tmp_path):
-    cfg = secured(tmp_path)
+def test_run_credentials_give_the_gcs_a_private_socket_for_mocap_and_ugv_only(tmp_path, run_cfg):
+    cfg = run_cfg
     sec = cfg.zenoh.security
     [ep] = cfg.zenoh.direct_endpoints
-    assert ep.startswith("unixsock-stream/") and ep.endswith("/zenoh/gcs.sock")
+    assert ep.startswith("unixsock-stream/") and ep.endswith("/gcs.sock")
     users = sorted(line.split(":", 1)[0] for line in pathlib.Path(sec.direct_dictionary_file).read_text().splitlines())
     assert users == ["mocap", "ugv"]
     # tandem sim's hub is the GCS itself: nothing to skip, no direct endpoint.
@@ -68,8 +77,8 @@ def test_run_credentials_give_the_gcs_a_private_socket_for_mocap_and_ugv_only(tm
         .zenoh.direct_endpoints == []
 
 
-def test_direct_links_carry_poses_and_drive_commands_under_the_hubs_rules(tmp_path):
-    cfg = secured(tmp_path)
+def test_direct_links_carry_poses_and_drive_commands_under_the_hubs_rules(run_cfg):
+    cfg = run_cfg
     [ep] = cfg.zenoh.direct_endpoints
     ugv_name = cfg.ugv.name
     hub = bus(cfg, "supervisor").__enter__()
@@ -108,13 +117,12 @@ def test_direct_links_carry_poses_and_drive_commands_under_the_hubs_rules(tmp_pa
 
             # Outsiders at the socket: no credentials, or a user the hub knows but the
             # GCS's direct dictionary does not (a UAV's).
+            # Each opened inside its own `with`: a failed assertion closes it too.
             zdir = cfg.zenoh.security.credentials_dir
-            for s in (stranger(ep), stranger(ep, "uav-uav1", zenoh_security.read_password(zdir, "uav-uav1"))):
-                try:
+            for creds in ((), ("uav-uav1", zenoh_security.read_password(zdir, "uav-uav1"))):
+                with stranger(ep, *creds) as s:
                     time.sleep(0.5)
                     assert list(s.info.peers_zid()) == [] and list(s.info.routers_zid()) == []
-                finally:
-                    s.close()
 
             # Each role's own keys get through, and so does what crosses the hub.
             pose_pub = mocap.publisher(k.mocap_pose("uav1"), MocapPose, express=True)
@@ -148,3 +156,42 @@ def test_direct_links_carry_poses_and_drive_commands_under_the_hubs_rules(tmp_pa
             assert wait_for(direct_only, 10.0)
     finally:
         hub.close()
+
+
+def test_a_direct_user_cannot_keep_the_ugv_alive(run_cfg):
+    """The mocap, connected straight to the GCS, declares the UGV's liveliness token: the
+    GCS's direct rules refuse it as the hub's do, so the UGV's going is seen."""
+    cfg = run_cfg
+    ugv_name = cfg.ugv.name
+    with bus(cfg, "supervisor"), bus(cfg, "gcs") as gcs, bus(cfg, "mocap") as mocap:
+        ugv = bus(cfg, "ugv", ugv_name).__enter__()
+        try:
+            gcs_zid = str(gcs.session.info.zid())
+            assert wait_for(lambda: gcs_zid in {str(z) for z in mocap.session.info.routers_zid()}, 10.0)
+            k = gcs.keys
+            tokens = [mocap.session.liveliness().declare_token(k.alive(n)) for n in (ugv_name, "ugvX")]
+            alive = gcs.watch_alive()
+            assert wait_for(lambda: {ugv_name, "mocap"} <= alive.poll(), 10.0), alive.poll()
+            time.sleep(1.0)
+            assert "ugvX" not in alive.poll()
+            ugv.close()
+            assert wait_for(lambda: ugv_name not in alive.poll(), 10.0), "a dead UGV still counts alive"
+            for t in tokens:
+                t.undeclare()
+        finally:
+            ugv.close()
+
+
+def test_the_gcs_with_direct_endpoints_has_no_other_listener(run_cfg):
+    """The GCS's direct rules take any link of another protocol than unixsock-stream for
+    its own link to the hub; the reviewer's probe gave the GCS a TCP listener too
+    (node_listen), where a session with the UGV's credentials had a forged mocap pose
+    accepted. That config is refused, and the GCS listens on its socket only."""
+    cfg = run_cfg
+    d = config_to_dict(cfg)
+    d["zenoh"]["node_listen"] = ["tcp/127.0.0.1:0"]
+    with pytest.raises(ConfigError) as e:
+        config_from_dict(d, source="<probe>")
+    assert e.value.key == "zenoh.node_listen" and "direct_endpoints" in e.value.reason
+    settings = zenoh_settings(cfg, role="gcs")
+    assert settings.listen == tuple(cfg.zenoh.direct_endpoints) and not settings.autoconnect

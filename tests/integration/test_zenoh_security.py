@@ -284,3 +284,30 @@ def test_tls_hub_with_run_credentials(tmp_path):
             return got.drain()
 
         assert wait_for(seen, 10.0), "no delivery over TLS with the run's credentials"
+
+
+def test_no_user_keeps_another_node_alive_with_its_liveliness_token(tmp_path):
+    """A token on ``alive/<ugv>`` keeps the UGV alive at the GCS (zenoh_links.py), so a
+    forged one would stop the ``ugv_lost`` failsafe from ever firing: the hub accepts a
+    token only on the sender's own nodes (the reviewer's probe, the read-only viewer)."""
+    cfg = secured(tmp_path, hub="supervisor")
+    ugv_name = cfg.ugv.name
+    with bus(cfg, "supervisor") as _hub, bus(cfg, "gcs") as gcs, bus(cfg, "uav", "uav1"), \
+            bus(cfg, "viewer", "check") as viewer:
+        ugv = bus(cfg, "ugv", ugv_name).__enter__()
+        try:
+            k = gcs.keys
+            tokens = [viewer.session.liveliness().declare_token(k.alive(n)) for n in (ugv_name, "uav7")]
+            time.sleep(0.5)
+            alive = gcs.watch_alive()  # history: the tokens declared before it
+            # The viewer's own node, the UGV's and the UAV's own tokens do get through.
+            assert wait_for(lambda: {ugv_name, "uav1", "check"} <= alive.poll(), 10.0), alive.poll()
+            tokens.append(viewer.session.liveliness().declare_token(k.alive("uav9")))  # live, not history
+            time.sleep(1.0)
+            assert not {"uav7", "uav9"} & alive.poll(), alive.poll()
+            ugv.close()  # the real UGV goes: the GCS must see it go, whatever the viewer holds
+            assert wait_for(lambda: ugv_name not in alive.poll(), 10.0), "a dead UGV still counts alive"
+            for t in tokens:
+                t.undeclare()
+        finally:
+            ugv.close()
