@@ -93,25 +93,12 @@ def test_an_unauthenticated_router_beyond_loopback_is_refused(tmp_path, write_co
     assert "router up" not in stdout
 
 
-def test_insecure_lets_an_unauthenticated_router_past_the_refusal(tmp_path, write_config):
-    # 192.0.2.1 (TEST-NET-1) is no address of this host: past the refusal, zenoh itself
-    # cannot listen there, so nothing binds beyond loopback in this test.
-    from gcs.processes.router import serve
-
-    cfg, _ = write_config({"zenoh": {"security": {"mode": "none", "access_control": False}}})
-    listen = [f"tcp/192.0.2.1:{free_port()}"]
-    stop = threading.Event()
-    stop.set()
-    assert serve(cfg, listen=listen, out_dir=tmp_path / "a", stop=stop) == 2
-    assert not (tmp_path / "a" / "config.toml").exists()  # refused before anything was written
-    assert serve(cfg, listen=listen, out_dir=tmp_path / "b", stop=stop, insecure=True) == 2
-    assert (tmp_path / "b" / "config.toml").exists()  # got as far as zenoh's own listen
-
-
-@pytest.mark.parametrize("mode", ["per_run", "usrpwd"])
-def test_authentication_without_access_rules_beyond_loopback_is_refused(tmp_path, write_config, mode):
-    # Authenticated but unruled: any user, the read-only viewer too, could put drive
-    # commands. 192.0.2.1 (TEST-NET-1) is no address of this host, so nothing binds.
+@pytest.mark.parametrize("mode", ["none", "per_run", "usrpwd"])
+def test_a_router_without_rules_beyond_loopback_needs_insecure(tmp_path, write_config, mode):
+    # Unauthenticated (none), or authenticated but unruled (access_control = false): any
+    # user, the read-only viewer too, could put drive commands. 192.0.2.1 (TEST-NET-1) is
+    # no address of this host: past the refusal, zenoh itself cannot listen there, so
+    # nothing binds beyond loopback in this test.
     from gcs.processes.router import serve
 
     security = {"mode": mode, "access_control": False}
