@@ -1,7 +1,9 @@
 """A raw pymavlink 'vehicle' on loopback UDP for tests of what the GCS sends: the Peer of
 test_sysid_refusal.py (heartbeat + ATTITUDE at ``hz`` from its own sequence counter,
 answering whoever last sent to it), plus answers to PARAM_REQUEST_READ from ``params``
-and to TIMESYNC, and a record of every message type it heard (``heard``)."""
+and to TIMESYNC, and a record of every message type it heard (``heard``). With
+``signing_key`` it signs what it sends (link id 0, timestamps from now), as a vehicle
+holding the GCS's key does (what it receives is parsed unchecked)."""
 
 from __future__ import annotations
 
@@ -19,12 +21,18 @@ from pymavlink.dialects.v20 import ardupilotmega as mav2
 class Peer:
     def __init__(self, sysid: int, *, gcs_address: tuple[str, int] | None = None, bind_port: int = 0,
                  hz: float = 50.0, autopilot: int = mav2.MAV_AUTOPILOT_PX4,
-                 vehicle_type: int = mav2.MAV_TYPE_QUADROTOR, params: dict[str, float] | None = None) -> None:
+                 vehicle_type: int = mav2.MAV_TYPE_QUADROTOR, params: dict[str, float] | None = None,
+                 signing_key: bytes | None = None) -> None:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", bind_port))
         self.sock.settimeout(0.01)
         self.port = self.sock.getsockname()[1]
         self.mav = mav2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        if signing_key is not None:
+            self.mav.signing.secret_key = signing_key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.link_id = 0
+            self.mav.signing.timestamp = int((time.time() - 1420070400) * 1e5)  # MAVLink's 10 us since 2015
         self.gcs = gcs_address
         self.period_s = 1.0 / hz
         self.autopilot = autopilot

@@ -48,7 +48,10 @@ class FakeRover(Peer):
     (mav_peer's Peer, its socket and thread): HEARTBEAT at 10 Hz with its mode and arm
     state (HOLD, disarmed at boot), DO_SET_MODE and ARM/DISARM obeyed and acked, every
     setpoint's vx recorded. ``operator(mode, armed)`` stands for an RC switch or another
-    GCS; ``mute`` stops its heartbeats."""
+    GCS; ``mute`` stops its heartbeats; ``drop_once`` holds MAV_CMD ids whose next
+    COMMAND_LONG is lost (no effect, no ack: the GCS retries); ``glitch(n)`` makes its
+    next n heartbeats report HOLD and disarmed without changing its state (a flaky
+    report)."""
 
     def __init__(self, sysid: int = 2) -> None:
         super().__init__(sysid, hz=10.0, autopilot=mav2.MAV_AUTOPILOT_ARDUPILOTMEGA,
@@ -57,6 +60,8 @@ class FakeRover(Peer):
         self.custom_mode = HOLD
         self.armed = False
         self.mute = False
+        self.drop_once: set[int] = set()
+        self._glitches = 0
         self.commands: list[tuple[float, str]] = []
         """(monotonic s, 'mode 15' / 'arm' / 'disarm') of every mode or arm command."""
         self.setpoints: list[tuple[float, float]] = []
@@ -67,12 +72,19 @@ class FakeRover(Peer):
         with self._lock:
             self.custom_mode, self.armed = mode, armed
 
+    def glitch(self, n: int) -> None:
+        with self._lock:
+            self._glitches = n
+
     def _on(self, m) -> None:
         t = time.monotonic()
         kind = m.get_type()
         if kind == "SET_POSITION_TARGET_LOCAL_NED":
             self.setpoints.append((t, m.vx))
         elif kind == "COMMAND_LONG":
+            if m.command in self.drop_once:
+                self.drop_once.discard(m.command)
+                return
             result = mav2.MAV_RESULT_ACCEPTED
             with self._lock:
                 if m.command == mav2.MAV_CMD_DO_SET_MODE:
@@ -100,9 +112,12 @@ class FakeRover(Peer):
                 next_hb = now + self.period_s
                 if not self.mute:
                     with self._lock:
+                        armed, mode = self.armed, self.custom_mode
+                        if self._glitches:
+                            self._glitches -= 1
+                            armed, mode = False, HOLD
                         base = mav2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (mav2.MAV_MODE_FLAG_SAFETY_ARMED
-                                                                         if self.armed else 0)
-                        mode = self.custom_mode
+                                                                         if armed else 0)
                     self._send(self.mav.heartbeat_encode(mav2.MAV_TYPE_GROUND_ROVER, mav2.MAV_AUTOPILOT_ARDUPILOTMEGA,
                                                          base, mode, mav2.MAV_STATE_STANDBY))
 
@@ -190,6 +205,50 @@ def test_rover_is_engaged_only_when_the_mission_moves_it_and_a_takeover_is_respe
         assert _trailing_zeros(rover.setpoints) >= 5
     said = [r for r in caplog.records if "took the car over" in r.getMessage()]
     assert len(said) == 1
+
+
+def test_a_halt_while_engaging_withdraws_the_engagement_the_rover_is_never_armed():
+    # Security review 2, finding 6: the first moving command asks for GUIDED and the
+    # arm; both datagrams are lost. The station halts the car at once (an abort: speed
+    # 0 from then on). The link's retries must not arm the rover later.
+    with FakeRover() as rover:
+        link = MavlinkUgvLink(_rover_cfg(rover), signing_key=None)
+        try:
+            wait_until(lambda: link.ugv_status(time.monotonic_ns()).alive, 5.0, "the rover's heartbeat")
+            rover.drop_once = {mav2.MAV_CMD_DO_SET_MODE, mav2.MAV_CMD_COMPONENT_ARM_DISARM}
+            link.send_drive(time.monotonic_ns(), DriveCommand(0.3, 0.0))
+            assert link.state == "engaging"
+            _drive(link, 0.0, 3.0)  # past every retry (0.5 s x 3) of the requests
+            assert rover.drop_once == set()  # the requests did go out (and were lost)
+            assert rover.commands == [] and (rover.custom_mode, rover.armed) == (HOLD, False)
+            assert link.state == "idle"
+            # The mission moves the car again: a new engagement, which now gets through.
+            _engage(link)
+            assert [c for _, c in rover.commands] == [f"mode {GUIDED}", "arm"]
+        finally:
+            link.close()
+        time.sleep(0.1)
+        assert rover.commands[-1][1] == "disarm" and not rover.armed
+
+
+def test_one_flaky_heartbeat_is_not_a_takeover_two_in_a_row_are(caplog):
+    # Finding 7: a single heartbeat without GUIDED + armed used to release the car for
+    # the rest of the mission.
+    caplog.set_level(logging.INFO, logger="tandem.ugv")
+    with FakeRover() as rover:
+        link = MavlinkUgvLink(_rover_cfg(rover), signing_key=None)
+        try:
+            _engage(link)
+            for _ in range(3):
+                rover.glitch(1)
+                _drive(link, 0.3, 0.6)  # heartbeats at 10 Hz: the glitch and good ones after it
+                assert link.state == "engaged" and link.ugv_status(time.monotonic_ns()).alive
+            rover.glitch(2)
+            wait_until(lambda: (_drive(link, 0.3, 0.05), link.state == "released")[1], 3.0, "the release")
+            assert "2 heartbeats in a row" in link.released_reason
+        finally:
+            link.close()
+    assert len([r for r in caplog.records if "took the car over" in r.getMessage()]) == 1
 
 
 def test_rover_close_stops_it_even_while_its_heartbeat_is_lost():

@@ -59,6 +59,9 @@ _REQUEST_EVERY_S = 1.0
 STOP_REPEATS = 5
 STOP_SPACING_S = 0.01
 """On close: this many setpoints of speed 0, this far apart (a datagram can be lost)."""
+TAKEOVER_HEARTBEATS = 2
+"""Consecutive autopilot heartbeats out of the setpoint mode or disarmed that mean an
+operator took the engaged car over."""
 
 
 class SpeedYawRate(NamedTuple):
@@ -102,12 +105,17 @@ class MavlinkUgvLink:
     the first drive command with a nonzero speed (the station sends speed 0 until the
     mission is under way: preflight, halt and close never engage). Then the link asks
     for GUIDED (OFFBOARD on PX4) and, if the rover is disarmed, arms it, once each (the
-    link's own retries cover a lost datagram). After the rover has been seen in that
-    mode and armed, it leaving the mode or disarming is the operator taking the car over
-    (an RC switch, another GCS): the link stops sending setpoints, never asks for the mode
-    or the arm again, reports the car not alive (the station's ``ugv_lost`` failsafe
-    lands the UAVs) and says so once in the log. A refused or unanswered engagement ends
-    the same way."""
+    link's own retries cover a lost datagram). A drive command of speed 0 while those
+    requests are unconfirmed (the station halting the car) withdraws them: their
+    retries stop, so an abort never arms the rover later; the next nonzero speed
+    engages anew, and a rover the requests did arm meanwhile is disarmed on close.
+    After the rover has been seen in that mode and armed, it leaving the mode or
+    disarming in :data:`TAKEOVER_HEARTBEATS` consecutive heartbeats is the operator
+    taking the car over (an RC switch, another GCS; one heartbeat alone may be a flaky
+    report): the link stops sending setpoints, never asks for the mode or the arm
+    again, reports the car not alive (the station's ``ugv_lost`` failsafe lands the
+    UAVs) and says so once in the log. A refused or unanswered engagement ends the same
+    way."""
 
     def __init__(self, cfg, *, signing_key: bytes | None, tlog_path=None) -> None:
         u, m = cfg.ugv, cfg.mavlink
@@ -144,6 +152,10 @@ class MavlinkUgvLink:
         self._engage_deadline_ns = 0
         self._stream: object | None = None
         self._next_stream_ns = 0
+        self._off_heartbeats = 0
+        """Consecutive heartbeats of the engaged rover out of its setpoint mode or disarmed."""
+        self._last_heartbeat = 0
+        """The link's heartbeat count at the last takeover check."""
 
     def close(self) -> None:
         # Whatever the state and the heartbeat: UDP needs no connection, and one stop can
@@ -171,8 +183,16 @@ class MavlinkUgvLink:
         self.released_reason = reason
         log.error("ugv %s: %s: no more setpoints, the car counts lost", self.name, reason)
 
-    def _update(self, st: UavStatus, now_ns: int) -> None:
-        """The engagement's progress and the takeover watch, from the newest heartbeat."""
+    def _status(self) -> tuple[UavStatus, int | None]:
+        """The rover's status and the number of the heartbeat it comes from (None when a
+        heartbeat arrived while it was read: the two may not match)."""
+        n = self.link.heartbeats
+        st = self.link.uav_status()
+        return st, (n if self.link.heartbeats == n else None)
+
+    def _update(self, st: UavStatus, now_ns: int, heartbeat: int | None = None) -> None:
+        """The engagement's progress and the takeover watch, from the newest heartbeat
+        (number ``heartbeat``, see :meth:`_status`)."""
         # The speed stream changes no behaviour of the rover: asked for as soon as it answers.
         if st.connected and now_ns >= self._next_stream_ns and (
                 self._stream is None or (self._stream.done and not self._stream.ok)):
@@ -182,15 +202,32 @@ class MavlinkUgvLink:
             failed = next((h for h in self._pending if h.done and not h.ok), None)
             if st.connected and st.offboard and st.armed:
                 self.state = "engaged"
+                self._off_heartbeats, self._last_heartbeat = 0, heartbeat or 0
                 log.info("ugv %s: engaged (%s, armed)", self.name, st.mode or "setpoint mode")
             elif failed is not None:
                 self._release(f"the rover refused {failed.name} ({failed.error})")
             elif now_ns >= self._engage_deadline_ns:
                 self._release(f"the rover was not in its setpoint mode and armed "
                               f"{self._engage_timeout_ns / 1e9:.1f} s after the requests")
-        elif self.state == "engaged" and st.connected and not (st.offboard and st.armed):
-            what = "disarmed" if not st.armed else f"left its setpoint mode (now {st.mode or '?'})"
-            self._release(f"the rover {what} without the GCS asking: an operator took the car over")
+        elif self.state == "engaged" and st.connected and heartbeat is not None and heartbeat != self._last_heartbeat:
+            self._last_heartbeat = heartbeat  # judged once per heartbeat, not per call
+            if st.offboard and st.armed:
+                self._off_heartbeats = 0
+                return
+            self._off_heartbeats += 1
+            if self._off_heartbeats >= TAKEOVER_HEARTBEATS:
+                what = "disarmed" if not st.armed else f"left its setpoint mode (now {st.mode or '?'})"
+                self._release(f"the rover {what} without the GCS asking ({self._off_heartbeats} heartbeats in a "
+                              f"row): an operator took the car over")
+
+    def _withdraw(self) -> None:
+        """Speed 0 while engaging: stop the unconfirmed mode and arm requests' retries
+        (an abort must not arm the rover later) and go back to idle."""
+        cancelled = [h.name for h in self._pending if self.link.commands.cancel(h)]
+        self._pending = []
+        self.state = "idle"
+        log.info("ugv %s: speed 0 while engaging: engagement withdrawn (%s)", self.name,
+                 ", ".join(cancelled) or "nothing left unanswered")
 
     def _engage(self, st: UavStatus, now_ns: int) -> None:
         self.state = "engaging"
@@ -206,8 +243,8 @@ class MavlinkUgvLink:
 
     def send_drive(self, t_ns: int, cmd: DriveCommand) -> None:
         now = time.monotonic_ns()
-        st = self.link.uav_status()
-        self._update(st, now)
+        st, heartbeat = self._status()
+        self._update(st, now, heartbeat)
         if self.state == "released":
             return  # the operator's car now, or one that would not engage: hands off
         if not (math.isfinite(cmd.speed_mps) and math.isfinite(cmd.steer_rad)):
@@ -219,12 +256,14 @@ class MavlinkUgvLink:
             self.clipped += 1
         if self.state == "idle" and speed != 0.0 and st.connected:
             self._engage(st, now)
+        elif self.state == "engaging" and speed == 0.0:
+            self._withdraw()
         if self._send(DriveCommand(speed, steer)):
             self.seq += 1
 
     def ugv_status(self, now_ns: int) -> UgvStatus:
-        st = self.link.uav_status()
-        self._update(st, time.monotonic_ns())
+        st, heartbeat = self._status()
+        self._update(st, time.monotonic_ns(), heartbeat)
         alive = st.connected and self.state != "released"
         hud = self.link.message("VFR_HUD")
         fresh = hud is not None and self.link.message_age_s("VFR_HUD") <= SPEED_MAX_AGE_S

@@ -251,6 +251,17 @@ class Commands:
         self._send(self._command_msg(command, 0, p))
         return h
 
+    def cancel(self, handle: CommandHandle) -> bool:
+        """Stop retrying ``handle``'s COMMAND_LONG (it fails with ``"cancelled"``; an ACK
+        that still comes is ignored). False when it was no longer pending."""
+        with self._lock:
+            key = next((c for c, p in self._pending.items() if p.handle is handle), None)
+            if key is None:
+                return False
+            del self._pending[key]
+        handle._finish(error="cancelled")
+        return True
+
     def on_ack(self, m: Any) -> None:
         tgt_sys = getattr(m, "target_system", 0)
         tgt_comp = getattr(m, "target_component", 0)

@@ -29,16 +29,27 @@ Rules kept here:
   HEARTBEAT from ``target_system``: from then on it sends only there (pymavlink alone
   would send every setpoint and command to every address that ever sent it a
   datagram), and frames from any other address are counted
-  (:attr:`MavlinkLink.other_address_frames`) and ignored, except that a second vehicle
-  answering with the configured sysid is still detected (below). The lock lasts as
-  long as the link: a vehicle that comes back from another address is not heard until
-  the GCS restarts.
+  (:attr:`MavlinkLink.other_address_frames`) and ignored. Frames of the configured
+  sysid's autopilot component from two addresses that are both alive (each one sent a
+  frame after the other's first, within ``heartbeat_timeout_s``; locked or not yet) are
+  a refusal, "heartbeats of sysid N from two addresses A and B" (below): the lock is
+  kept, so whoever took it still gets nothing of the other's. The vehicle moves to a
+  new address (a companion's mavlink-router restarting, DHCP) by an autopilot
+  HEARTBEAT from there once the locked address has been silent for at least
+  ``heartbeat_timeout_s`` (logged once per move; not a refusal).
+  Without signing the lock is only as good as the first heartbeat: anyone on the
+  network can send one before the vehicle does, or after it went silent, and be
+  locked onto (the refusal above catches them only while the vehicle is also heard).
+  Signing is what makes it safe: an unsigned, badly signed or replayed frame is
+  rejected before it is looked at, so it neither takes the lock, nor moves it, nor
+  raises the refusal (``tandem check`` fails unsigned links that are not loopback).
 - ``passive=True`` (``tandem check``): the link sends nothing on its own but its
   HEARTBEAT (no ArduPilot setup: no GUID_OPTIONS write, no EKF origin); what a caller
   asks for (a parameter read, a TIMESYNC) still goes out.
 - Refusals (:attr:`MavlinkLink.refusal`, :class:`.status.SysidGuard`): a link on which
   only another sysid's autopilot answers, or on which two vehicles answer with the
-  configured sysid, is refused in one line: it never reports connected.
+  configured sysid (interleaved sequence numbers, or two live addresses on a udpin
+  link), is refused in one line: it never reports connected.
 
 Vehicle time stamps (``time_boot_ms``) that the GCS sends count from the link's
 construction on ``time.monotonic_ns()``; vision time stamps are the caller's mocap
@@ -196,6 +207,13 @@ class MavlinkLink:
         self._n_other_address = 0
         self.peer_address: tuple[str, int] | None = None
         """udpin: the vehicle's address, locked at its first heartbeat (module docstring)."""
+        self._addr_seen: dict[tuple[str, int], list[int]] = {}
+        """udpin: [first_ns, last_ns] of the current stream of autopilot frames of
+        ``target_system`` from each address (reader thread only)."""
+        self._two_addresses: str | None = None
+        self.peer_moves = 0
+        """udpin: how often the lock moved to a new address (the old one silent)."""
+        self._n_heartbeats = 0
         self._n_setpoints = 0
         self._n_rejected = 0
         self._n_commands = 0
@@ -317,6 +335,11 @@ class MavlinkLink:
         else:
             src, comp, seq = m.get_srcSystem(), m.get_srcComponent(), m.get_seq()
         addr = self._transport.rx_source if self._transport.listening else None
+        if addr is not None and src == self.target_system and comp == self.target_component:
+            self._watch_address(addr, now)
+            if (self.peer_address is not None and addr != self.peer_address and mtype == "HEARTBEAT"
+                    and m.autopilot != mavlink2.MAV_AUTOPILOT_INVALID):
+                self._maybe_move(addr, now)  # on success addr is the peer: handled below
         if addr is not None and self.peer_address is not None and addr != self.peer_address:
             self._n_other_address += 1
             self._log.warn("addr", "link %s: ignoring frames from %s:%d (the vehicle is at %s:%d)", self.name,
@@ -353,6 +376,7 @@ class MavlinkLink:
             self._guard.target_heartbeat()
             with self._lock:
                 self._latest[mtype] = (m, now)
+                self._n_heartbeats += 1
                 self._hb_ns = now
                 self._autopilot = autopilot
                 self._vehicle_type = m.type
@@ -372,6 +396,55 @@ class MavlinkLink:
                      m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3)
         with self._lock:
             self._latest[mtype] = (m, now)
+
+    def _watch_address(self, addr: tuple[str, int], now: int) -> None:
+        """udpin: one autopilot frame of ``target_system`` from ``addr`` (reader thread).
+
+        Two senders are both alive when one of them sent a frame after the other's
+        stream began and the other is speaking now: two vehicles, or a stranger beside
+        the vehicle. A vehicle that moved has stopped before its new address began, so
+        its streams do not overlap that way, however short the gap."""
+        timeout_ns = int(self.heartbeat_timeout_s * 1e9)
+        entry = self._addr_seen.get(addr)
+        if entry is None or now - entry[1] >= timeout_ns:
+            if entry is None:
+                stale = [a for a, (_, last) in self._addr_seen.items() if now - last >= timeout_ns]
+                for a in stale:
+                    del self._addr_seen[a]
+                if len(self._addr_seen) >= 16:  # a flood of source addresses: forget the quietest
+                    del self._addr_seen[min(self._addr_seen, key=lambda a: self._addr_seen[a][1])]
+            entry = self._addr_seen[addr] = [now, now]  # a new stream (or one back after a silence)
+        else:
+            entry[1] = now
+        if self._two_addresses is not None:
+            return
+        for other, (_, last) in self._addr_seen.items():
+            if other != addr and now - last < timeout_ns and last > entry[0]:
+                # Worded as SysidGuard's duplicate (the same refusal), plus the addresses.
+                self._two_addresses = (
+                    f"{self.name}: two vehicles answer as sysid {self.target_system} at {self.url}: heartbeats of "
+                    f"sysid {self.target_system} from two addresses {other[0]}:{other[1]} and {addr[0]}:{addr[1]}: "
+                    f"refusing to fly either (a second vehicle with this sysid, or a stranger forging it: give "
+                    f"each vehicle its own sysid, and sign the link)"
+                )
+                return
+
+    def _maybe_move(self, addr: tuple[str, int], now: int) -> None:
+        """udpin: an autopilot HEARTBEAT of ``target_system`` from ``addr``, not the locked
+        address: the lock moves there if the locked address has been silent for at least
+        ``heartbeat_timeout_s`` and no refusal stands (reader thread)."""
+        old = self.peer_address
+        if old is None or self._two_addresses is not None:
+            return
+        last = self._addr_seen.get(old, (0, -(1 << 62)))[1]
+        silent_s = (now - last) * 1e-9
+        if silent_s < self.heartbeat_timeout_s:
+            return
+        self.peer_address = addr
+        self._transport.lock_peer(addr)
+        self.peer_moves += 1
+        log.warning("link %s: the vehicle moved from %s:%d (silent %.1f s) to %s:%d; sending only there",
+                    self.name, old[0], old[1], silent_s, addr[0], addr[1])
 
     def _check_connection(self) -> None:
         connected = self._hb_ns != 0 and time.monotonic_ns() - self._hb_ns < self.heartbeat_timeout_s * 1e9
@@ -403,7 +476,8 @@ class MavlinkLink:
         another sysid answers, two vehicles answer with the configured sysid, or the
         heartbeat names the other flavour than ``flavour`` forces."""
         connected = self._hb_ns != 0 and time.monotonic_ns() - self._hb_ns < self.heartbeat_timeout_s * 1e9
-        return self._flavour_conflict or self._guard.refusal(connected=connected, url=self.url, name=self.name)
+        return (self._flavour_conflict or self._two_addresses
+                or self._guard.refusal(connected=connected, url=self.url, name=self.name))
 
     def _check_refusal(self) -> None:
         reason = self.refusal
@@ -682,6 +756,12 @@ class MavlinkLink:
             if time.monotonic() >= end:
                 return False
             time.sleep(0.01)
+
+    @property
+    def heartbeats(self) -> int:
+        """How many autopilot HEARTBEATs of the vehicle were taken (the state that
+        :meth:`uav_status` reports changes only with one)."""
+        return self._n_heartbeats
 
     @property
     def other_address_frames(self) -> int:

@@ -170,7 +170,8 @@ class Transport:
     def lock_peer(self, addr: tuple[str, int]) -> None:
         """From now on a listening UDP link sends only to ``addr`` (pymavlink's server
         mode sends to every address that ever sent it a datagram). Datagrams from other
-        addresses are still handed on, with ``rx_source`` saying whose."""
+        addresses are still handed on, with ``rx_source`` saying whose. Called again, it
+        moves the lock (the owner decides when: a vehicle that changed address)."""
         with self._send_lock:
             self.peer = addr
             if self.listening:
