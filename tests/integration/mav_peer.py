@@ -1,5 +1,5 @@
-"""A raw pymavlink 'vehicle' on loopback UDP for tests of what the GCS sends: the Peer of
-test_sysid_refusal.py (heartbeat + ATTITUDE at ``hz`` from its own sequence counter,
+"""A raw pymavlink 'vehicle' on loopback UDP for tests of what the GCS sends: the one Peer
+of the MAVLink tests (heartbeat + ATTITUDE at ``hz`` from its own sequence counter,
 answering whoever last sent to it), plus answers to PARAM_REQUEST_READ from ``params``
 and to TIMESYNC, and a record of every message type it heard (``heard``). With
 ``signing_key`` it signs what it sends (link id 0, timestamps from now), as a vehicle

@@ -9,75 +9,16 @@ import os
 
 os.environ["MAVLINK20"] = "1"
 
-import socket
-import threading
 import time
 
 import pytest
 from helpers import tandem, wait_until
+from mav_peer import Peer  # a raw MAVLink 2 vehicle on its own loopback socket and thread
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
 from gcs.adapters.links.mavlink import MavlinkLink
 
 pytestmark = pytest.mark.timeout(120)
-
-
-class Peer:
-    """A raw MAVLink 2 'vehicle' on its own UDP socket of 127.0.0.1: it answers a GCS at
-    ``gcs_address`` (or whoever last sent to it) with a heartbeat and an ATTITUDE stream
-    at ``hz``, from its own sequence counter, on its own thread."""
-
-    def __init__(self, sysid: int, *, gcs_address: tuple[str, int] | None = None, bind_port: int = 0,
-                 hz: float = 50.0, autopilot: int = mav2.MAV_AUTOPILOT_PX4,
-                 vehicle_type: int = mav2.MAV_TYPE_QUADROTOR) -> None:
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", bind_port))
-        self.sock.settimeout(0.01)
-        self.port = self.sock.getsockname()[1]
-        self.mav = mav2.MAVLink(None, srcSystem=sysid, srcComponent=1)
-        self.gcs = gcs_address
-        self.period_s = 1.0 / hz
-        self.autopilot = autopilot
-        self.vehicle_type = vehicle_type
-        self.heard: list[str] = []
-        self.params_heard: list[str] = []  # param_id of every PARAM_REQUEST_READ / PARAM_SET
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._run, daemon=True)
-
-    def __enter__(self) -> Peer:
-        self._thread.start()
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self._stop.set()
-        self._thread.join(2.0)
-        self.sock.close()
-
-    def _send(self, msg) -> None:
-        if self.gcs is not None:
-            self.sock.sendto(msg.pack(self.mav), self.gcs)
-            self.mav.seq = (self.mav.seq + 1) % 256  # pack() leaves it to the sender
-
-    def _run(self) -> None:
-        n = 0
-        next_s = time.monotonic()
-        while not self._stop.is_set():
-            try:
-                data, addr = self.sock.recvfrom(65535)
-                self.gcs = self.gcs or addr
-                for m in self.mav.parse_buffer(data) or ():
-                    self.heard.append(m.get_type())
-                    if m.get_type() in ("PARAM_REQUEST_READ", "PARAM_SET"):
-                        self.params_heard.append(m.param_id)
-            except (TimeoutError, BlockingIOError):
-                pass
-            now = time.monotonic()
-            if now >= next_s:
-                next_s += self.period_s
-                if n % 10 == 0:
-                    self._send(self.mav.heartbeat_encode(self.vehicle_type, self.autopilot, 0, 0, 3))
-                self._send(self.mav.attitude_encode(int(now * 1e3) & 0xFFFFFFFF, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
-                n += 1
 
 
 def test_a_vehicle_answering_with_another_sysid_is_refused():

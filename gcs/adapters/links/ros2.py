@@ -40,7 +40,7 @@ import numpy as np
 import zenoh
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from gcs.adapters.links.steering import yaw_rate_from_steer
+from gcs.adapters.links.steering import within_limits, yaw_rate_from_steer
 from gcs.core.interfaces import DriveCommand, UgvStatus
 
 log = logging.getLogger("tandem.ros2")
@@ -553,12 +553,11 @@ class Ros2UgvLink:
         return drive_message(self.msg, cmd, wheelbase_m=self.wheelbase_m, t_unix_ns=time.time_ns())
 
     def send_drive(self, t_ns: int, cmd: DriveCommand) -> None:
-        if not (math.isfinite(cmd.speed_mps) and math.isfinite(cmd.steer_rad)):
-            self.rejected += 1  # NaN never reaches an actuator; the car's deadman stops it
+        limited = within_limits(cmd.speed_mps, cmd.steer_rad, self.speed_max_mps, self.steer_limit_rad)
+        if limited is None:
+            self.rejected += 1
             return
-        speed = min(max(cmd.speed_mps, -self.speed_max_mps), self.speed_max_mps)
-        # tan() grows without bound near pi/2: the car's limit bounds it first.
-        steer = min(max(cmd.steer_rad, -self.steer_limit_rad), self.steer_limit_rad)
+        speed, steer = limited
         if speed != cmd.speed_mps or steer != cmd.steer_rad:
             self.clipped += 1
         if not self.ready:

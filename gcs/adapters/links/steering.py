@@ -29,3 +29,15 @@ def steer_from_yaw_rate(speed_mps: float, yaw_rate_radps: float, wheelbase_m: fl
     if abs(speed_mps) < MIN_SPEED_FOR_STEER_MPS:
         return held_steer_rad
     return math.atan(wheelbase_m * yaw_rate_radps / speed_mps)
+
+
+def within_limits(speed_mps: float, steer_rad: float, speed_max_mps: float,
+                  steer_limit_rad: float) -> tuple[float, float] | None:
+    """The drive command the car may be sent: speed and steering clipped to the car's
+    limits (tan() grows without bound near pi/2, so the steering limit bounds it first),
+    or None for a non-finite one (NaN never reaches an actuator; the car's own deadman
+    stops it). Every UGV link sends through this one rule."""
+    if not (math.isfinite(speed_mps) and math.isfinite(steer_rad)):
+        return None
+    return (min(max(speed_mps, -speed_max_mps), speed_max_mps),
+            min(max(steer_rad, -steer_limit_rad), steer_limit_rad))

@@ -34,7 +34,7 @@ from typing import NamedTuple
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.adapters.links.mavlink.link import MavlinkLink
-from gcs.adapters.links.steering import yaw_rate_from_steer
+from gcs.adapters.links.steering import within_limits, yaw_rate_from_steer
 from gcs.core.interfaces import DriveCommand, UavStatus, UgvStatus
 
 log = logging.getLogger("tandem.ugv")
@@ -247,11 +247,11 @@ class MavlinkUgvLink:
         self._update(st, now, heartbeat)
         if self.state == "released":
             return  # the operator's car now, or one that would not engage: hands off
-        if not (math.isfinite(cmd.speed_mps) and math.isfinite(cmd.steer_rad)):
-            self.rejected += 1  # NaN never reaches an actuator; the rover's deadman stops it
+        limited = within_limits(cmd.speed_mps, cmd.steer_rad, self.speed_max_mps, self.steer_limit_rad)
+        if limited is None:
+            self.rejected += 1
             return
-        speed = min(max(cmd.speed_mps, -self.speed_max_mps), self.speed_max_mps)
-        steer = min(max(cmd.steer_rad, -self.steer_limit_rad), self.steer_limit_rad)
+        speed, steer = limited
         if speed != cmd.speed_mps or steer != cmd.steer_rad:
             self.clipped += 1
         if self.state == "idle" and speed != 0.0 and st.connected:
