@@ -603,10 +603,9 @@ def observe(cfg, *, config_path: pathlib.Path | None = None) -> Probe:
         if cfg.ugv.link == "mavlink":
             u = cfg.ugv.mavlink
             try:
-                links[f"ugv {cfg.ugv.name}"] = MavlinkLink(
-                    u.url, target_system=u.sysid, source_system=cfg.mavlink.gcs_sysid,
-                    source_component=cfg.mavlink.gcs_compid, signing_key=signing_key_from_config(cfg.mavlink),
-                    heartbeat_timeout_s=cfg.mavlink.heartbeat_timeout_s, name=cfg.ugv.name, passive=True).open()
+                links[f"ugv {cfg.ugv.name}"] = MavlinkLink.for_vehicle(
+                    u.url, sysid=u.sysid, name=cfg.ugv.name, mavlink_cfg=cfg.mavlink,
+                    signing_key=signing_key_from_config(cfg.mavlink), passive=True).open()
             except (OSError, ValueError) as exc:
                 probe.ugv_error = f"cannot open {u.url}: {exc}"
         t0 = time.monotonic()

@@ -206,18 +206,9 @@ class Gcs:
                 ugv_link = make_ugv_link(cfg, bus, signing_key=key, out_dir=self.out_dir)
                 status_pub = bus.publisher(k.gcs_status(), GcsStatus)
                 for f in cfg.team.followers:
-                    link = MavlinkLink(
-                        f.mavlink,
-                        target_system=f.sysid,
-                        source_system=cfg.mavlink.gcs_sysid,
-                        source_component=cfg.mavlink.gcs_compid,
-                        signing_key=key,
-                        heartbeat_timeout_s=cfg.mavlink.heartbeat_timeout_s,
-                        command_timeout_s=cfg.mavlink.command_timeout_s,
-                        command_retries=cfg.mavlink.command_retries,
-                        name=f.name,
-                        tlog_path=self.out_dir / f"{f.name}.tlog",
-                        flavour=cfg.mavlink.flavour,
+                    link = MavlinkLink.for_vehicle(
+                        f.mavlink, sysid=f.sysid, name=f.name, mavlink_cfg=cfg.mavlink, signing_key=key,
+                        flavour=cfg.mavlink.flavour, tlog_path=self.out_dir / f"{f.name}.tlog",
                     )
                     links[f.name] = link.__enter__()
                 run_logs = run_loggers(self.out_dir, cfg, planned=self.station.path, background=True)

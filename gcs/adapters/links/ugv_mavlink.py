@@ -123,18 +123,8 @@ class MavlinkUgvLink:
         self.wheelbase_m = u.wheelbase_m
         self.steer_limit_rad = u.steer_limit_rad
         self.speed_max_mps = u.speed_max_mps
-        self.link = MavlinkLink(
-            u.mavlink.url,
-            target_system=u.mavlink.sysid,
-            source_system=m.gcs_sysid,
-            source_component=m.gcs_compid,
-            signing_key=signing_key,
-            heartbeat_timeout_s=m.heartbeat_timeout_s,
-            command_timeout_s=m.command_timeout_s,
-            command_retries=m.command_retries,
-            name=u.name,
-            tlog_path=tlog_path,
-        ).open()
+        self.link = MavlinkLink.for_vehicle(u.mavlink.url, sysid=u.mavlink.sysid, name=u.name, mavlink_cfg=m,
+                                            signing_key=signing_key, tlog_path=tlog_path).open()
         # The acks (every retry), then a heartbeat that shows the new mode and arm state.
         self._engage_timeout_ns = int((m.command_timeout_s * (m.command_retries + 1) + m.heartbeat_timeout_s) * 1e9)
         self.seq = 0

@@ -244,17 +244,28 @@ class MavlinkLink:
         """A link for a ``[[team.followers]]`` entry with the ``[mavlink]`` section (its
         key from ``signing_key_hex`` or ``signing_key_file``, see
         :func:`~gcs.adapters.links.mavlink.signing.signing_key_from_config`)."""
+        return cls.for_vehicle(follower.mavlink, sysid=follower.sysid, name=follower.name,
+                               mavlink_cfg=mavlink_cfg, signing_key=signing_key_from_config(mavlink_cfg, base_dir),
+                               flavour=mavlink_cfg.flavour, passive=passive)
+
+    @classmethod
+    def for_vehicle(cls, url: str, *, sysid: int, name: str, mavlink_cfg: MavlinkConfig,
+                    signing_key: bytes | None, flavour: str = "auto", tlog_path=None,
+                    passive: bool = False) -> MavlinkLink:
+        """A link to any MAVLink vehicle (a UAV, a rover) at ``url`` with the GCS's own
+        identity, timeouts and retries from the ``[mavlink]`` section."""
         return cls(
-            follower.mavlink,
-            target_system=follower.sysid,
+            url,
+            target_system=sysid,
             source_system=mavlink_cfg.gcs_sysid,
             source_component=mavlink_cfg.gcs_compid,
-            signing_key=signing_key_from_config(mavlink_cfg, base_dir),
+            signing_key=signing_key,
             heartbeat_timeout_s=mavlink_cfg.heartbeat_timeout_s,
             command_timeout_s=mavlink_cfg.command_timeout_s,
             command_retries=mavlink_cfg.command_retries,
-            name=follower.name,
-            flavour=mavlink_cfg.flavour,
+            name=name,
+            flavour=flavour,
+            tlog_path=tlog_path,
             passive=passive,
         )
 
