@@ -9,7 +9,7 @@ import struct
 import pytest
 
 from gcs.adapters.links import ros2
-from gcs.adapters.links.steering import steer_from_yaw_rate, yaw_rate_from_steer
+from gcs.core.control.steering import steer_from_yaw_rate, yaw_rate_from_steer
 from gcs.adapters.links.ugv_mavlink import SPEED_YAW_RATE_MASK, decode_speed_yaw_rate, speed_yaw_rate_message
 from gcs.config import ConfigError, load_config
 from gcs.core.interfaces import DriveCommand

@@ -39,7 +39,7 @@ from vehicles_sim.nodes.mavlink_server import MavlinkServer, mavlink2  # noqa: I
 from gcs.adapters.bus import Bus, zenoh_settings
 from gcs.adapters.links import ros2
 from gcs.adapters.links.mavlink.signing import signing_key_from_config
-from gcs.adapters.links.steering import steer_from_yaw_rate
+from gcs.core.control.steering import steer_from_yaw_rate
 from gcs.adapters.links.ugv_mavlink import decode_speed_yaw_rate
 from gcs.adapters.links.url import parse_mavlink_url
 from gcs.core.frames import quat_from_euler, yaw_enu_to_ned

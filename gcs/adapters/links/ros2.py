@@ -40,7 +40,7 @@ import numpy as np
 import zenoh
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
-from gcs.adapters.links.steering import within_limits, yaw_rate_from_steer
+from gcs.core.control.steering import within_limits, yaw_rate_from_steer
 from gcs.core.interfaces import DriveCommand, UgvStatus
 
 log = logging.getLogger("tandem.ros2")

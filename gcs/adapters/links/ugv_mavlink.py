@@ -5,7 +5,7 @@ Every drive command becomes one ``SET_POSITION_TARGET_LOCAL_NED`` in
 ``MAV_FRAME_BODY_NED`` with only ``vx`` (forward speed), ``vy`` (0) and ``yaw_rate``
 used (:data:`SPEED_YAW_RATE_MASK`), the way ArduPilot Rover's GUIDED mode takes a speed
 and turn rate. The yaw rate comes from the one steering law (eq. 1,
-:mod:`gcs.adapters.links.steering`), converted at this boundary from ENU
+:mod:`gcs.core.control.steering`), converted at this boundary from ENU
 (counter-clockwise) to NED (clockwise). It goes out at the station's setpoint rate (one
 per cycle), speed clipped to ``[ugv] speed_max_mps`` and steering to ``steer_limit_rad``;
 the rover's own deadman stops it when they stop (ArduPilot Rover's GUIDED: a fixed 3 s
@@ -34,7 +34,7 @@ from typing import NamedTuple
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.adapters.links.mavlink.link import MavlinkLink
-from gcs.adapters.links.steering import within_limits, yaw_rate_from_steer
+from gcs.core.control.steering import within_limits, yaw_rate_from_steer
 from gcs.core.interfaces import DriveCommand, UavStatus, UgvStatus
 
 log = logging.getLogger("tandem.ugv")

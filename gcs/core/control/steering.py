@@ -1,7 +1,7 @@
 """The one steering law between a car-like UGV's (speed, steering angle) and the (speed,
 yaw rate) that ROS 2 ``Twist`` and a MAVLink rover's velocity + yaw-rate setpoint carry.
 
-Pure (no sockets): the GCS's links encode with it, the simulated car decodes with it.
+Pure core (no sockets): the GCS's UGV links encode with it, the simulated car decodes with it.
 
 Bicycle model (eq. 1 of the paper, rear axle): yaw rate ω = v tan(δ) / L, with v the
 speed, δ the steering angle and L the wheelbase; ENU, ω positive counter-clockwise.
