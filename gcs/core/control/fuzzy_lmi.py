@@ -178,8 +178,7 @@ def verify_design(
     # never fail; checked first they give the plainer message for a wrong gain set.
     poles = np.empty((N_RULES, N_STATES), dtype=complex)
     for i in range(N_RULES):
-        eig = np.linalg.eigvals(a_mat[i] + b_mat[i] @ k_mat[i])
-        poles[i] = eig[np.lexsort((eig.imag, eig.real))]
+        poles[i] = eig = _sorted_poles(a_mat[i], b_mat[i], k_mat[i])
         if theorem == 2:
             worst = float(np.max(eig.real))
             if not worst < 0.0:
@@ -212,6 +211,12 @@ def verify_design(
         max_pole_distance=float(np.max(np.abs(poles + disk_q))),
         lmis_checked=len(blocks),
     )
+
+
+def _sorted_poles(a_mat: np.ndarray, b_mat: np.ndarray, k_mat: np.ndarray) -> np.ndarray:
+    """Closed-loop poles of ``A + B K``, sorted by real part, then imaginary part."""
+    eig = np.linalg.eigvals(a_mat + b_mat @ k_mat)
+    return eig[np.lexsort((eig.imag, eig.real))]
 
 
 def _rule_classes(a_mat: np.ndarray, b_mat: np.ndarray) -> list[int]:
@@ -267,17 +272,11 @@ def synthesize(
     a_all, b_all = model.vertices()
     rep = _rule_classes(a_all, b_all)
     classes = sorted(set(rep))
-    q_val, k_class, status = _solve_lmis(
-        a_all[classes], b_all[classes], theorem=theorem, disk_q=disk_q, disk_r=disk_r,
-        gain_bound=gain_bound, margin=margin, solver=solver,
+    return _synthesized(
+        model, a_all[classes], b_all[classes], [classes.index(c) for c in rep], design="fuzzy",
+        t_start=t_start, theorem=theorem, disk_q=disk_q, disk_r=disk_r, gain_bound=gain_bound,
+        margin=margin, solver=solver,
     )
-    gains = np.stack([k_class[classes.index(rep[i])] for i in range(N_RULES)])
-    check = verify_design(
-        model, theorem=theorem, Q=q_val, gains=gains, disk_q=disk_q, disk_r=disk_r,
-        gain_bound=gain_bound, margin=margin,
-    )
-    return _design(model, theorem, gains, q_val, solver, status, t_start, check,
-                   disk_q=disk_q, disk_r=disk_r, gain_bound=gain_bound)
 
 
 def _start_clock() -> float:
@@ -383,11 +382,31 @@ def _solve_lmis(
     return q_val, k_class, status
 
 
-def _design(
-    model: TSFuzzyModel, theorem: int, gains: np.ndarray, q_val: np.ndarray, solver: str, status: str,
-    t_start: float, check: Verification, *, disk_q: float, disk_r: float, gain_bound: float,
-    design: str = "fuzzy",
+def _synthesized(
+    model: TSFuzzyModel, a_c: np.ndarray, b_c: np.ndarray, rule_class: list[int], *, design: str,
+    t_start: float, theorem: int, disk_q: float, disk_r: float, gain_bound: float, margin: float,
+    solver: str, verify_vertices: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> FuzzyDesign:
+    """What both syntheses do once they have chosen the vertex systems to pose: solve the
+    theorem's LMIs over ``(a_c, b_c)``, one gain each (:func:`_solve_lmis`); give rule i
+    the gain of system ``rule_class[i]``; check the result with numpy alone
+    (:func:`verify_design`, on ``verify_vertices`` if given, else the model's 8 vertices);
+    and report the closed loops at the model's 8 true vertices whichever were verified."""
+    q_val, k_c, status = _solve_lmis(
+        a_c, b_c, theorem=theorem, disk_q=disk_q, disk_r=disk_r, gain_bound=gain_bound,
+        margin=margin, solver=solver,
+    )
+    gains = np.stack([k_c[c] for c in rule_class])
+    check = verify_design(
+        model, theorem=theorem, Q=q_val, gains=gains, disk_q=disk_q, disk_r=disk_r,
+        gain_bound=gain_bound, margin=margin, vertices=verify_vertices,
+    )
+    if verify_vertices is not None:
+        a_all, b_all = model.vertices()
+        poles = np.stack([_sorted_poles(a_all[i], b_all[i], gains[i]) for i in range(N_RULES)])
+        check = dataclasses.replace(
+            check, vertex_poles=poles, max_pole_distance=float(np.max(np.abs(poles + disk_q)))
+        )
     for arr in (gains, q_val, check.vertex_poles):
         arr.setflags(write=False)
     return FuzzyDesign(
@@ -431,24 +450,12 @@ def synthesize_single(
     t_start = _start_clock()
     disk_q, disk_r, gain_bound, margin = _checked_design_args(theorem, disk_q, disk_r, gain_bound, margin)
     a0, b0 = model.system_at(0.0, 0.0, 0.0)
-    q_val, (k0,), status = _solve_lmis(
-        a0[None], b0[None], theorem=theorem, disk_q=disk_q, disk_r=disk_r, gain_bound=gain_bound,
-        margin=margin, solver=solver,
-    )
-    gains = np.broadcast_to(k0, (N_RULES, N_INPUTS, N_STATES)).copy()
     # The centre system at every rule: verify_design's 8-vertex check is the centre's LMIs.
-    check = verify_design(
-        model, theorem=theorem, Q=q_val, gains=gains, disk_q=disk_q, disk_r=disk_r,
-        gain_bound=gain_bound, margin=margin, vertices=(np.stack([a0] * N_RULES), np.stack([b0] * N_RULES)),
+    return _synthesized(
+        model, a0[None], b0[None], [0] * N_RULES, design="single", t_start=t_start, theorem=theorem,
+        disk_q=disk_q, disk_r=disk_r, gain_bound=gain_bound, margin=margin, solver=solver,
+        verify_vertices=(np.stack([a0] * N_RULES), np.stack([b0] * N_RULES)),
     )
-    a_all, b_all = model.vertices()
-    poles = np.empty((N_RULES, N_STATES), dtype=complex)
-    for i in range(N_RULES):
-        eig = np.linalg.eigvals(a_all[i] + b_all[i] @ k0)
-        poles[i] = eig[np.lexsort((eig.imag, eig.real))]
-    check = dataclasses.replace(check, vertex_poles=poles, max_pole_distance=float(np.max(np.abs(poles + disk_q))))
-    return _design(model, theorem, gains, q_val, solver, status, t_start, check,
-                   disk_q=disk_q, disk_r=disk_r, gain_bound=gain_bound, design="single")
 
 
 def gains_document(design: FuzzyDesign) -> dict:
