@@ -41,21 +41,25 @@ What it implements of PX4 (commander, navigator, mc_pos_control, EKF2 with visio
 The ArduPilot flavour (ArduCopter's modes, GUID_OPTIONS thrust, the EKF origin, the GCS
 and GUID_TIMEOUT failsafes) is :mod:`vehicles_sim.autopilot.ardupilot`, a mixin of this
 class; the few places where the flavours' rules differ choose inline on ``flavour``.
+The class is assembled from mixins, one per PX4 module: this one (commander,
+navigator), :mod:`~vehicles_sim.autopilot.estimate` (EKF2 with vision) and
+:mod:`~vehicles_sim.autopilot.control` (mc_pos_control).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
 
 from gcs.core.control.fuzzy import FuzzyAttitudeController
-from gcs.core.control.position import GRAVITY_MPS2, AttitudeTarget, PositionPID, PositionPIDParams, PositionReference
+from gcs.core.control.position import AttitudeTarget, PositionPID, PositionPIDParams, PositionReference
 from gcs.core.estimation import BodyEstimator, EstimatorParams
 from gcs.core.frames import quat_normalize
 from vehicles_sim.autopilot import px4_params
-from vehicles_sim.autopilot.ardupilot import AP_GUIDED, AP_RTL, ArduPilotFlavour  # AP_RTL: for the nodes
+from vehicles_sim.autopilot.ardupilot import AP_GUIDED, ArduPilotFlavour
+from vehicles_sim.autopilot.ardupilot import AP_RTL  # noqa: F401 (re-exported: the nodes read commander.AP_RTL)
 from vehicles_sim.autopilot.control import FlightControl
+from vehicles_sim.autopilot.estimate import OnboardEstimate
 from vehicles_sim.autopilot.px4_params import Params
 from vehicles_sim.autopilot.types import (  # the vocabulary; re-exported for the nodes
     AttitudeSetpoint,
@@ -84,12 +88,9 @@ from vehicles_sim.autopilot.types import (  # the vocabulary; re-exported for th
     SUB_RTL,
     SUB_TAKEOFF,
     Severity,
-    VISION_TIMEOUT_S,
     Vec3,
     _NEEDS_POSITION,
     _REPORT,
-    _VISION_FRESH_S,
-    _VISION_STAMP_WINDOW_S,
     _CELL_V_EMPTY,
     _CELL_V_FULL,
     _Failsafe,
@@ -109,7 +110,7 @@ _OBL_ACTIONS: dict[int, tuple[Nav, str]] = {
 
 
 
-class Autopilot(FlightControl, ArduPilotFlavour):
+class Autopilot(FlightControl, OnboardEstimate, ArduPilotFlavour):
     """Step signature: ``update(t_s, *, rpy_rad, rates_radps, baro_alt_m, ground_contact)
     -> motor speed commands (rad/s, motors 1-4)`` at the attitude rate."""
 
@@ -246,36 +247,6 @@ class Autopilot(FlightControl, ArduPilotFlavour):
         del self.events[:-32]
 
     # ------------------------------------------------------------------ inputs
-
-    def vision(
-        self, t_s: float, *, stamp_s: float | None, position_m: Sequence[float], quaternion_wxyz: Sequence[float]
-    ) -> bool:
-        """One external-vision pose (ENU position, ENU/FLU attitude). ``stamp_s`` is the
-        sample's own time stamp if it has one: used when it is on our clock (within a
-        second of ``t_s``, as for every tandem process on one host), otherwise the
-        sample is taken as measured ``EKF2_EV_DELAY`` before its arrival."""
-        if int(self.params["EKF2_EV_CTRL"]) & 0b11 == 0:
-            self.vision_rejected += 1
-            return False
-        if self.flavour == "ardupilot" and self.ekf_origin is None:
-            self._vision_before_origin()
-            return False
-        if stamp_s is not None and math.isfinite(stamp_s) and abs(stamp_s - t_s) < _VISION_STAMP_WINDOW_S:
-            t_exp = stamp_s
-        else:
-            t_exp = t_s - self.params["EKF2_EV_DELAY"] * 1e-3
-        try:
-            q = quat_normalize(quaternion_wxyz)
-        except ValueError:
-            self.vision_rejected += 1
-            return False
-        ok = self.estimator.update(t_exp, (float(position_m[0]), float(position_m[1]), float(position_m[2])), q)
-        if ok:
-            self.vision_accepted += 1
-            self._vision_t_s = t_s
-        else:
-            self.vision_rejected += 1
-        return ok
 
     def attitude_setpoint(self, t_s: float, sp: AttitudeSetpoint) -> bool:
         """Take a SET_ATTITUDE_TARGET; a non-finite used field rejects it (counted)."""
@@ -496,57 +467,6 @@ class Autopilot(FlightControl, ArduPilotFlavour):
         self._pid.params = dataclasses.replace(
             self._pid_base, tilt_max_rad=tilt, hover_thrust=self.params["MPC_THR_HOVER"]
         )
-
-    def _update_estimate(self, t_s: float, dt: float, baro_alt_m: float) -> None:
-        if math.isfinite(baro_alt_m):
-            if self._baro_z is None:
-                self._baro_z = baro_alt_m
-            elif dt > 0.0:
-                zp = self._baro_z + self._baro_vz * dt
-                r = baro_alt_m - zp
-                # alpha-beta filter: climb rate for DESCEND, smoothed height for dead reckoning
-                self._baro_z = zp + 0.05 * r
-                self._baro_vz += 0.002 * r / dt
-        est = self.estimator.estimate(t_s) if self.estimator.initialised else None
-        valid = est is not None and est.age_s <= VISION_TIMEOUT_S and int(self.params["EKF2_EV_CTRL"]) & 0b11 != 0
-        if valid and t_s - self._vision_t_s <= _VISION_FRESH_S:
-            self.position_m = est.position_m
-            self.velocity_mps = est.velocity_mps
-            if self.home_m is None and self._landed and not self.armed:
-                self.home_m = est.position_m
-                self.home_yaw_rad = self.rpy_rad[2]
-            if self._vision_lost_reported:
-                self._event(Severity.INFO, "Vision position estimate recovered")
-                self._vision_lost_reported = False
-        elif self.position_m is not None:
-            # Between vision fixes that stopped coming, inertial dead reckoning (EKF2's in
-            # spirit): the horizontal velocity integrates the acceleration the attitude
-            # implies (thrust holding the height: a_xy = g * b_z,xy / b_z,z). A
-            # constant-velocity prediction would let a hold brake a motion that is no
-            # longer there (and fly the vehicle backwards). Height from vision while it
-            # is valid, then from the barometer. Past VISION_TIMEOUT_S it is no fix:
-            # position modes become unavailable, but DESCEND still brakes on it.
-            vx, vy = self.velocity_mps[0], self.velocity_mps[1]
-            if self.armed and not self._landed and dt > 0.0:
-                roll, pitch, yaw = self.rpy_rad
-                cr, sr, cp, sp = math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch)
-                cy, sy = math.cos(yaw), math.sin(yaw)
-                bz = max(cp * cr, 0.5)
-                vx += GRAVITY_MPS2 * (cy * sp * cr + sy * sr) / bz * dt
-                vy += GRAVITY_MPS2 * (sy * sp * cr - cy * sr) / bz * dt
-            elif self._landed:
-                vx = vy = 0.0
-            if valid:
-                z, vz = est.position_m[2], est.velocity_mps[2]
-            else:
-                z = self._baro_z if self._baro_z is not None else self.position_m[2]
-                vz = self._baro_vz
-            self.position_m = (self.position_m[0] + vx * dt, self.position_m[1] + vy * dt, z)
-            self.velocity_mps = (vx, vy, vz)
-            if not valid and self.position_valid and not self._vision_lost_reported:
-                self._event(Severity.CRITICAL, "Vision position estimate lost")
-                self._vision_lost_reported = True
-        self.position_valid = valid
 
     def _update_landed(self, t_s: float, contact: bool) -> None:
         if contact and not self._landed:
