@@ -96,7 +96,7 @@ from vehicles_sim.autopilot.types import (  # the vocabulary; re-exported for th
     _Failsafe,
     _finite_or_none,
 )
-from vehicles_sim.models.quadrotor import QuadrotorParams, mix
+from vehicles_sim.models.airframe import QuadrotorParams, mix
 
 
 # COM_OBL_RC_ACT -> the navigation state the offboard-loss failsafe takes, and its words.
