@@ -151,10 +151,7 @@ class Bicycle:
         cmd = self._steer_cmd_rad
         dd = (cmd - d0) * (1.0 - self._a_steer_tau)
         max_dd = p.steer_rate_limit_radps * dt_s
-        if dd > max_dd:
-            dd = max_dd
-        elif dd < -max_dd:
-            dd = -max_dd
+        dd = max_dd if dd > max_dd else (-max_dd if dd < -max_dd else dd)
         d1 = d0 + dd
 
         # Drive: lag towards gain x command, acceleration limit, then friction.
@@ -164,10 +161,7 @@ class Bicycle:
         v0 = self.speed_mps
         dv = (p.drive_gain * u - v0) * (1.0 - self._a_drive_tau)
         max_dv = p.accel_max_mps2 * dt_s
-        if dv > max_dv:
-            dv = max_dv
-        elif dv < -max_dv:
-            dv = -max_dv
+        dv = max_dv if dv > max_dv else (-max_dv if dv < -max_dv else dv)
         v1 = v0 + dv
         f = p.rolling_friction_mps2 * dt_s
         if v1 > 0.0:
