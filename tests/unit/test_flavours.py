@@ -13,6 +13,7 @@ from gcs.adapters.links.flavours import (
     ARDUCOPTER_MODES,
     ardupilot_modes,
     decode_mode,
+    driven_autopilot,
     set_mode_params,
 )
 
@@ -42,3 +43,14 @@ def test_a_generic_vehicle_is_not_taken_for_a_copter():
 def test_a_rover_keeps_its_own_modes():
     assert decode_mode(AP, mav2.MAV_TYPE_GROUND_ROVER, 15) == "GUIDED"
     assert set_mode_params(AP, mav2.MAV_TYPE_GROUND_ROVER, "HOLD")[1] == 4.0
+
+
+def test_driven_autopilot_follows_the_heartbeat_or_the_forced_flavour():
+    """``[mavlink] flavour``: auto drives what the heartbeat says; a forced flavour is
+    driven whatever a heartbeat of no known flavour says, and the other known flavour is
+    refused (None: the link's refusal)."""
+    px4, other = mav2.MAV_AUTOPILOT_PX4, mav2.MAV_AUTOPILOT_GENERIC
+    assert driven_autopilot("auto", AP) == AP and driven_autopilot("auto", other) == other
+    assert driven_autopilot("ardupilot", AP) == AP and driven_autopilot("ardupilot", other) == AP
+    assert driven_autopilot("px4", other) == px4
+    assert driven_autopilot("px4", AP) is None and driven_autopilot("ardupilot", px4) is None

@@ -161,6 +161,18 @@ def autopilot_flavour(autopilot: int) -> str:
     return "other"
 
 
+def driven_autopilot(flavour: str, autopilot: int) -> int | None:
+    """The MAV_AUTOPILOT a link with ``[mavlink] flavour`` (auto, px4, ardupilot) drives
+    when a heartbeat says ``autopilot``: the heartbeat's with ``auto``, otherwise the
+    forced flavour's; None when the heartbeat names the other known flavour (a refusal)."""
+    if flavour == "auto":
+        return autopilot
+    said = autopilot_flavour(autopilot)
+    if said in FLAVOUR_AUTOPILOT and said != flavour:
+        return None
+    return FLAVOUR_AUTOPILOT[flavour]
+
+
 def decode_mode(autopilot: int, vehicle_type: int, custom_mode: int) -> str:
     """The mode name of a HEARTBEAT: PX4 main/sub modes (``AUTO_LAND``, ``OFFBOARD``...),
     ArduPilot's per-vehicle custom modes (``GUIDED``...); ``UNKNOWN(...)`` otherwise."""

@@ -4,6 +4,10 @@
 - :mod:`.transport` - URL, pymavlink connection, the one reader thread;
 - :mod:`.codec` - pure encode/decode of setpoints and vision (ENU/FLU <-> NED/FRD);
 - :mod:`.commands` - :class:`CommandHandle`, acks, retries, parameters;
+- :mod:`.actions` - arm, offboard, land, ... as each flavour's commands (a base of the link);
+- :mod:`.vision` - mocap poses to the autopilot's estimator (a base of the link);
+- :mod:`.peer_lock` - a ``udpin`` link's lock onto its one vehicle address;
+- :mod:`.ardupilot` - an ArduPilot's EKF origin and GUID_OPTIONS handshake;
 - :mod:`.status` - :class:`LinkStatus`, :class:`LinkCounters`, link quality;
 - :mod:`.flavours` - PX4 and ArduPilot modes;
 - :mod:`.signing` - signing with replay protection, parser set-up, keys from config.

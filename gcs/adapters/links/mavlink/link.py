@@ -4,8 +4,11 @@ One :class:`MavlinkLink` per vehicle; a context manager: entering opens the tran
 and starts its one reader thread; leaving stops and joins the thread and closes the
 transport, also when the body raised. It composes the parts of this package:
 :mod:`.transport` (bytes, reader thread, signing), :mod:`.codec` (setpoints and vision
-in ENU/FLU -> NED/FRD), :mod:`.commands` (acks, retries, parameters), :mod:`.status`
-(what the vehicle says, link quality) and :mod:`.flavours` (PX4 / ArduPilot modes).
+in ENU/FLU -> NED/FRD), :mod:`.commands` (acks, retries, parameters), :mod:`.actions`
+(arm, offboard, land, ... per flavour), :mod:`.status` (what the vehicle says, link
+quality), :mod:`.peer_lock` (a udpin link's one vehicle address), :mod:`.ardupilot`
+(an ArduPilot's EKF origin and GUID_OPTIONS), :mod:`.vision` (mocap poses to the
+autopilot's estimator) and :mod:`.flavours` (PX4 / ArduPilot modes).
 
 Rules kept here:
 
@@ -19,30 +22,15 @@ Rules kept here:
   return a :class:`CommandHandle` to poll.
 - The flavour (PX4 or ArduPilot) comes from the heartbeat's autopilot field, or is
   forced by ``flavour``; a heartbeat naming the other known flavour is refused.
-- ArduPilot: once its heartbeat is heard the link sets the EKF origin
-  (SET_GPS_GLOBAL_ORIGIN, resent each second until GPS_GLOBAL_ORIGIN answers; also
-  sent before the first vision pose) and GUID_OPTIONS bit 3, so that
-  SET_ATTITUDE_TARGET's thrust is thrust, not ArduCopter's default climb-rate demand:
-  attitude targets are held back (counted as rejected) until the autopilot confirmed
-  the bit. Landing is LAND mode (custom mode 9).
+- ArduPilot: once its heartbeat is heard the link sets the EKF origin and GUID_OPTIONS
+  bit 3 (:mod:`.ardupilot`); attitude targets are held back (counted as rejected) until
+  the autopilot confirmed the bit, since without it ArduCopter reads their thrust as a
+  climb rate. Landing is LAND mode (custom mode 9).
 - A listening UDP link (``udpin:``) locks onto the address of the first autopilot
-  HEARTBEAT from ``target_system``: from then on it sends only there (pymavlink alone
-  would send every setpoint and command to every address that ever sent it a
-  datagram), and frames from any other address are counted
-  (:attr:`MavlinkLink.other_address_frames`) and ignored. Frames of the configured
-  sysid's autopilot component from two addresses that are both alive (each one sent a
-  frame after the other's first, within ``heartbeat_timeout_s``; locked or not yet) are
-  a refusal, "heartbeats of sysid N from two addresses A and B" (below): the lock is
-  kept, so whoever took it still gets nothing of the other's. The vehicle moves to a
-  new address (a companion's mavlink-router restarting, DHCP) by an autopilot
-  HEARTBEAT from there once the locked address has been silent for at least
-  ``heartbeat_timeout_s`` (logged once per move; not a refusal).
-  Without signing the lock is only as good as the first heartbeat: anyone on the
-  network can send one before the vehicle does, or after it went silent, and be
-  locked onto (the refusal above catches them only while the vehicle is also heard).
-  Signing is what makes it safe: an unsigned, badly signed or replayed frame is
-  rejected before it is looked at, so it neither takes the lock, nor moves it, nor
-  raises the refusal (``tandem check`` fails unsigned links that are not loopback).
+  HEARTBEAT from ``target_system`` and sends only there; frames from any other address
+  are counted (:attr:`MavlinkLink.other_address_frames`) and ignored; two live
+  addresses are a refusal; the lock moves once the old address fell silent
+  (:mod:`.peer_lock` has the whole rule, and why signing is what makes it safe).
 - ``passive=True`` (``tandem check``): the link sends nothing on its own but its
   HEARTBEAT (no ArduPilot setup: no GUID_OPTIONS write, no EKF origin); what a caller
   asks for (a parameter read, a TIMESYNC) still goes out.
@@ -66,20 +54,23 @@ import logging
 import math
 import threading
 import time
-from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.adapters.links.mavlink import codec
-from gcs.adapters.links.mavlink.commands import CommandHandle, Commands, failed
+from gcs.adapters.links.mavlink.actions import VehicleActions
+from gcs.adapters.links.mavlink.ardupilot import ArduPilotSetup
+from gcs.adapters.links.mavlink.commands import Commands
+from gcs.adapters.links.mavlink.peer_lock import PeerLock
+from gcs.adapters.links.mavlink.vision import VisionForwarding
 from gcs.adapters.links.flavours import (
     EKF_ORIGIN,
     FLAVOUR_AUTOPILOT,
     autopilot_flavour,
     decode_mode,
+    driven_autopilot,
     mode_accepts_setpoints,
-    set_mode_params,
 )
 from gcs.adapters.links.mavlink.signing import signing_key_from_config
 from gcs.adapters.links.mavlink.status import (
@@ -92,7 +83,7 @@ from gcs.adapters.links.mavlink.status import (
 )
 from gcs.adapters.links.mavlink.transport import RateLimitedLog, Transport
 from gcs.core.control.position import AttitudeTarget, PositionReference
-from gcs.core.interfaces import Request, UavStatus
+from gcs.core.interfaces import UavStatus
 
 if TYPE_CHECKING:
     from gcs.config import Follower
@@ -101,19 +92,9 @@ if TYPE_CHECKING:
 log = logging.getLogger("tandem.mavlink")
 
 _HEARTBEAT_PERIOD_NS = 1_000_000_000
-_SETUP_PERIOD_NS = 1_000_000_000
-"""ArduPilot setup (EKF origin, GUID_OPTIONS): how often an unanswered step is retried."""
-GUID_OPTIONS_THRUST_AS_THRUST = 1 << 3
-_MULTIROTOR_TYPES = frozenset((
-    mavlink2.MAV_TYPE_QUADROTOR, mavlink2.MAV_TYPE_HEXAROTOR, mavlink2.MAV_TYPE_OCTOROTOR,
-    mavlink2.MAV_TYPE_TRICOPTER, mavlink2.MAV_TYPE_COAXIAL, mavlink2.MAV_TYPE_HELICOPTER,
-    mavlink2.MAV_TYPE_DECAROTOR, mavlink2.MAV_TYPE_DODECAROTOR,
-))
-"""ArduCopter's vehicle types (HEARTBEAT.type): the only ones GUID_OPTIONS bit 3 is set on."""
-"""ArduCopter GUID_OPTIONS bit 3: SET_ATTITUDE_TARGET's thrust is thrust (not a climb rate)."""
 
 
-class MavlinkLink:
+class MavlinkLink(VehicleActions, VisionForwarding):
     """The GCS side of one autopilot link. See the module docstring for the rules.
 
     ``url``: see :mod:`gcs.adapters.links.url` (``udp:H:P``: the autopilot listens at
@@ -204,15 +185,9 @@ class MavlinkLink:
         self._n_malformed = 0
         self._n_unknown = 0
         self._n_mavlink1 = 0
-        self._n_other_address = 0
-        self.peer_address: tuple[str, int] | None = None
-        """udpin: the vehicle's address, locked at its first heartbeat (module docstring)."""
-        self._addr_seen: dict[tuple[str, int], list[int]] = {}
-        """udpin: [first_ns, last_ns] of the current stream of autopilot frames of
-        ``target_system`` from each address (reader thread only)."""
-        self._two_addresses: str | None = None
-        self.peer_moves = 0
-        """udpin: how often the lock moved to a new address (the old one silent)."""
+        self._peer = PeerLock(name=self.name, url=url, target_system=target_system,
+                              heartbeat_timeout_s=heartbeat_timeout_s, lock_peer=self._transport.lock_peer,
+                              warn=self._log)
         self._n_heartbeats = 0
         self._n_setpoints = 0
         self._n_rejected = 0
@@ -221,15 +196,8 @@ class MavlinkLink:
         self._refusal: str | None = None
         self._refusal_said = False
         self._flavour_conflict: str | None = None
-        # ArduPilot setup: EKF origin and GUID_OPTIONS bit 3 (reader thread only).
-        self._origin_sent = False
-        self.origin_confirmed = False
-        """An ArduPilot answered our SET_GPS_GLOBAL_ORIGIN with GPS_GLOBAL_ORIGIN."""
-        self.thrust_is_thrust = False
-        """An ArduPilot confirmed GUID_OPTIONS bit 3 (SET_ATTITUDE_TARGET thrust is thrust)."""
-        self._next_origin_ns = 0
-        self._guid_handle: CommandHandle | None = None
-        self._next_guid_ns = 0
+        self._ardupilot = ArduPilotSetup(name=self.name, target_system=target_system, ekf_origin=ekf_origin,
+                                         send=self._send, commands=self.commands, warn=self._log)
 
         self.last_setpoint_ns = 0
         """monotonic_ns right after the newest setpoint left (for latency benchmarks)."""
@@ -316,7 +284,7 @@ class MavlinkLink:
         self._check_connection()
         self._check_refusal()
         if self._is_ardupilot() and not self.passive:
-            deadline = min(deadline, self._ardupilot_setup(now))
+            deadline = min(deadline, self._ardupilot.step(now, self._vehicle_type))
         return min(deadline, self._next_hb_ns)
 
     def _on_truncated(self) -> None:
@@ -346,15 +314,10 @@ class MavlinkLink:
         else:
             src, comp, seq = m.get_srcSystem(), m.get_srcComponent(), m.get_seq()
         addr = self._transport.rx_source if self._transport.listening else None
-        if addr is not None and src == self.target_system and comp == self.target_component:
-            self._watch_address(addr, now)
-            if (self.peer_address is not None and addr != self.peer_address and mtype == "HEARTBEAT"
-                    and m.autopilot != mavlink2.MAV_AUTOPILOT_INVALID):
-                self._maybe_move(addr, now)  # on success addr is the peer: handled below
-        if addr is not None and self.peer_address is not None and addr != self.peer_address:
-            self._n_other_address += 1
-            self._log.warn("addr", "link %s: ignoring frames from %s:%d (the vehicle is at %s:%d)", self.name,
-                           addr[0], addr[1], self.peer_address[0], self.peer_address[1])
+        if addr is not None and not self._peer.admit(
+            addr, now, vehicle=src == self.target_system and comp == self.target_component,
+            autopilot_heartbeat=mtype == "HEARTBEAT" and m.autopilot != mavlink2.MAV_AUTOPILOT_INVALID,
+        ):
             if src != self.target_system:
                 self._n_other_system += 1  # still another system's frame, as counted before the lock
             elif comp == self.target_component and not unknown:
@@ -377,13 +340,16 @@ class MavlinkLink:
         if mtype == "HEARTBEAT":
             if m.autopilot == mavlink2.MAV_AUTOPILOT_INVALID:
                 return  # a GCS or companion-computer heartbeat, not the autopilot's
-            autopilot = self._effective_autopilot(m.autopilot)
-            if autopilot is None:
-                return  # refused: the heartbeat names the other flavour
-            if addr is not None and self.peer_address is None:
-                self.peer_address = addr
-                self._transport.lock_peer(addr)
-                log.info("link %s: vehicle at %s:%d; sending only there", self.name, addr[0], addr[1])
+            autopilot = driven_autopilot(self.flavour, m.autopilot)
+            if autopilot is None:  # the heartbeat names the other flavour than the forced one
+                said = autopilot_flavour(m.autopilot)
+                self._flavour_conflict = (
+                    f"{self.name}: the autopilot at {self.url} says it is {said}, but mavlink.flavour is "
+                    f"{self.flavour!r}: refusing it (set flavour = \"auto\" or \"{said}\")"
+                )
+                return
+            if addr is not None and self._peer.address is None:
+                self._peer.take(addr)
             self._guard.target_heartbeat()
             with self._lock:
                 self._latest[mtype] = (m, now)
@@ -401,61 +367,10 @@ class MavlinkLink:
             self.commands.on_param_value(m)
         elif mtype == "STATUSTEXT":
             log.info("link %s: autopilot says: %s", self.name, m.text)
-        elif mtype == "GPS_GLOBAL_ORIGIN" and self._origin_sent and not self.origin_confirmed:
-            self.origin_confirmed = True
-            log.info("link %s: EKF origin set (%.7f, %.7f, %.1f m)", self.name,
-                     m.latitude * 1e-7, m.longitude * 1e-7, m.altitude * 1e-3)
+        elif mtype == "GPS_GLOBAL_ORIGIN":
+            self._ardupilot.on_global_origin(m)
         with self._lock:
             self._latest[mtype] = (m, now)
-
-    def _watch_address(self, addr: tuple[str, int], now: int) -> None:
-        """udpin: one autopilot frame of ``target_system`` from ``addr`` (reader thread).
-
-        Two senders are both alive when one of them sent a frame after the other's
-        stream began and the other is speaking now: two vehicles, or a stranger beside
-        the vehicle. A vehicle that moved has stopped before its new address began, so
-        its streams do not overlap that way, however short the gap."""
-        timeout_ns = int(self.heartbeat_timeout_s * 1e9)
-        entry = self._addr_seen.get(addr)
-        if entry is None or now - entry[1] >= timeout_ns:
-            if entry is None:
-                stale = [a for a, (_, last) in self._addr_seen.items() if now - last >= timeout_ns]
-                for a in stale:
-                    del self._addr_seen[a]
-                if len(self._addr_seen) >= 16:  # a flood of source addresses: forget the quietest
-                    del self._addr_seen[min(self._addr_seen, key=lambda a: self._addr_seen[a][1])]
-            entry = self._addr_seen[addr] = [now, now]  # a new stream (or one back after a silence)
-        else:
-            entry[1] = now
-        if self._two_addresses is not None:
-            return
-        for other, (_, last) in self._addr_seen.items():
-            if other != addr and now - last < timeout_ns and last > entry[0]:
-                # Worded as SysidGuard's duplicate (the same refusal), plus the addresses.
-                self._two_addresses = (
-                    f"{self.name}: two vehicles answer as sysid {self.target_system} at {self.url}: heartbeats of "
-                    f"sysid {self.target_system} from two addresses {other[0]}:{other[1]} and {addr[0]}:{addr[1]}: "
-                    f"refusing to fly either (a second vehicle with this sysid, or a stranger forging it: give "
-                    f"each vehicle its own sysid, and sign the link)"
-                )
-                return
-
-    def _maybe_move(self, addr: tuple[str, int], now: int) -> None:
-        """udpin: an autopilot HEARTBEAT of ``target_system`` from ``addr``, not the locked
-        address: the lock moves there if the locked address has been silent for at least
-        ``heartbeat_timeout_s`` and no refusal stands (reader thread)."""
-        old = self.peer_address
-        if old is None or self._two_addresses is not None:
-            return
-        last = self._addr_seen.get(old, (0, -(1 << 62)))[1]
-        silent_s = (now - last) * 1e-9
-        if silent_s < self.heartbeat_timeout_s:
-            return
-        self.peer_address = addr
-        self._transport.lock_peer(addr)
-        self.peer_moves += 1
-        log.warning("link %s: the vehicle moved from %s:%d (silent %.1f s) to %s:%d; sending only there",
-                    self.name, old[0], old[1], silent_s, addr[0], addr[1])
 
     def _check_connection(self) -> None:
         connected = self._hb_ns != 0 and time.monotonic_ns() - self._hb_ns < self.heartbeat_timeout_s * 1e9
@@ -466,28 +381,13 @@ class MavlinkLink:
             else:
                 log.warning("link %s: no heartbeat for %.1f s: link lost", self.name, self.heartbeat_timeout_s)
 
-    def _effective_autopilot(self, autopilot: int) -> int | None:
-        """The MAV_AUTOPILOT the link drives: the heartbeat's, or the forced flavour's;
-        None (and a refusal) when a forced flavour meets a heartbeat of the other one."""
-        if self.flavour == "auto":
-            return autopilot
-        forced = FLAVOUR_AUTOPILOT[self.flavour]
-        said = autopilot_flavour(autopilot)
-        if said in FLAVOUR_AUTOPILOT and said != self.flavour:
-            self._flavour_conflict = (
-                f"{self.name}: the autopilot at {self.url} says it is {said}, but mavlink.flavour is "
-                f"{self.flavour!r}: refusing it (set flavour = \"auto\" or \"{said}\")"
-            )
-            return None
-        return forced
-
     @property
     def refusal(self) -> str | None:
         """Why the GCS must not fly what answers on this link (one line), or None: only
         another sysid answers, two vehicles answer with the configured sysid, or the
         heartbeat names the other flavour than ``flavour`` forces."""
         connected = self._hb_ns != 0 and time.monotonic_ns() - self._hb_ns < self.heartbeat_timeout_s * 1e9
-        return (self._flavour_conflict or self._two_addresses
+        return (self._flavour_conflict or self._peer.refusal
                 or self._guard.refusal(connected=connected, url=self.url, name=self.name))
 
     def _check_refusal(self) -> None:
@@ -499,43 +399,6 @@ class MavlinkLink:
 
     def _is_ardupilot(self) -> bool:
         return self._hb_ns != 0 and self._autopilot == mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA
-
-    def _send_origin(self) -> None:
-        lat, lon, alt = self.ekf_origin
-        self._origin_sent = True
-        self._send(mavlink2.MAVLink_set_gps_global_origin_message(
-            self.target_system, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1e3)),
-            time.time_ns() // 1000,
-        ))
-
-    def _ardupilot_setup(self, now: int) -> int:
-        """One step of an ArduPilot's setup (reader thread): the EKF origin until it is
-        confirmed, and GUID_OPTIONS read, then bit 3 set (other bits kept). Returns when
-        it wants to run next."""
-        if not self.origin_confirmed and now >= self._next_origin_ns:
-            self._next_origin_ns = now + _SETUP_PERIOD_NS
-            self._send_origin()
-        # GUID_OPTIONS bit 3 is ArduCopter's meaning only: on ArduPilot Rover (a MAVLink
-        # UGV behind this same link) the bit is another option, so never touch it there.
-        if not self.thrust_is_thrust and self._vehicle_type in _MULTIROTOR_TYPES:
-            h = self._guid_handle
-            if h is None and now >= self._next_guid_ns:
-                self._guid_handle = self.get_param("GUID_OPTIONS")
-            elif h is not None and h.done:
-                self._guid_handle = None
-                if not h.ok:
-                    self._next_guid_ns = now + _SETUP_PERIOD_NS
-                    self._log.warn("guid", "link %s: %s: %s (retrying)", self.name, h.name, h.error)
-                elif int(h.value) & GUID_OPTIONS_THRUST_AS_THRUST:
-                    self.thrust_is_thrust = True
-                    log.info("link %s: GUID_OPTIONS %d: SET_ATTITUDE_TARGET thrust is thrust", self.name, int(h.value))
-                else:
-                    self._guid_handle = self.set_param(
-                        "GUID_OPTIONS", int(h.value) | GUID_OPTIONS_THRUST_AS_THRUST,
-                        param_type=mavlink2.MAV_PARAM_TYPE_INT32,
-                    )
-        return min(self._next_origin_ns if not self.origin_confirmed else now + _SETUP_PERIOD_NS,
-                   now + 50_000_000 if self._guid_handle is not None else now + _SETUP_PERIOD_NS)
 
     # --- sending -----------------------------------------------------------------------
 
@@ -572,7 +435,8 @@ class MavlinkLink:
         """SET_ATTITUDE_TARGET of an ENU/FLU attitude target (see
         :func:`.codec.attitude_target_message`). Returns True when sent. To an ArduPilot
         only once GUID_OPTIONS bit 3 is confirmed (its thrust would be a climb rate)."""
-        if not self.thrust_is_thrust and self._autopilot == mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA:
+        # The flavour first: a PX4 link pays one comparison, as before the setup moved out.
+        if self._autopilot == mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA and not self._ardupilot.thrust_is_thrust:
             return self._reject_setpoint("attitude target", "ArduPilot's GUID_OPTIONS bit 3 not confirmed yet")
         try:
             msg = codec.attitude_target_message(
@@ -598,152 +462,6 @@ class MavlinkLink:
         except codec.CodecError as exc:
             return self._reject_setpoint("position target", str(exc))
         return self._send_setpoint(msg)
-
-    def send_vision_pose(
-        self,
-        t_ns: int,
-        position_m: Sequence[float],
-        quaternion_wxyz: Sequence[float],
-        *,
-        position_variance_m2: float | None = None,
-        angle_variance_rad2: float | None = None,
-        reset_counter: int = 0,
-    ) -> bool:
-        """VISION_POSITION_ESTIMATE of a mocap pose (ENU position, ENU/FLU wxyz) taken at
-        ``t_ns`` (mid-exposure, monotonic). Without variances the covariance is sent as
-        "unknown", so the autopilot uses its own noise parameters. An ArduPilot gets
-        its EKF origin first."""
-        if not self._origin_sent and self._is_ardupilot() and not self.passive:
-            self._send_origin()
-        try:
-            msg = codec.vision_position_estimate_message(
-                t_ns,
-                position_m,
-                quaternion_wxyz,
-                position_variance_m2=position_variance_m2,
-                angle_variance_rad2=angle_variance_rad2,
-                reset_counter=reset_counter,
-            )
-        except codec.CodecError as exc:
-            return self._reject_setpoint("vision pose", str(exc))
-        t = self._send(msg)
-        if t:
-            self.last_vision_ns = t
-        return bool(t)
-
-    def send_odometry(
-        self,
-        t_ns: int,
-        position_m: Sequence[float],
-        quaternion_wxyz: Sequence[float],
-        velocity_mps: Sequence[float] | None = None,
-        body_rates_flu_radps: Sequence[float] | None = None,
-        **options: Any,
-    ) -> bool:
-        """ODOMETRY of a mocap pose (see :func:`.codec.odometry_message` for the frames
-        and the keyword options)."""
-        try:
-            msg = codec.odometry_message(t_ns, position_m, quaternion_wxyz, velocity_mps, body_rates_flu_radps, **options)
-        except codec.CodecError as exc:
-            return self._reject_setpoint("odometry", str(exc))
-        t = self._send(msg)
-        if t:
-            self.last_vision_ns = t
-        return bool(t)
-
-    # --- commands ----------------------------------------------------------------------
-
-    def command_long(self, command: int, params: Sequence[float] = (), **kw: Any) -> CommandHandle:
-        """COMMAND_LONG with ack, retries and timeout (see :meth:`.commands.Commands.command_long`)."""
-        return self.commands.command_long(command, params, **kw)
-
-    def arm(self) -> CommandHandle:
-        return self.command_long(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), name="arm")
-
-    def disarm(self, force: bool = False) -> CommandHandle:
-        """Disarm; ``force`` (param2 = 21196) disarms in flight too: motors stop."""
-        return self.command_long(
-            mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, (0.0, 21196.0 if force else 0.0), name="disarm"
-        )
-
-    def set_mode(self, mode: str) -> CommandHandle:
-        """MAV_CMD_DO_SET_MODE to a mode name of the autopilot's flavour (PX4 names such as
-        ``OFFBOARD``/``AUTO_LAND``, ArduPilot names such as ``GUIDED``). Needs a heartbeat
-        first, to know the flavour."""
-        with self._lock:
-            autopilot, vtype = self._autopilot, self._vehicle_type
-        label = f"set_mode {mode}"
-        try:
-            params = set_mode_params(autopilot, vtype, mode)
-        except ValueError as exc:
-            return failed(label, mavlink2.MAV_CMD_DO_SET_MODE, str(exc))
-        return self.command_long(mavlink2.MAV_CMD_DO_SET_MODE, params, name=label)
-
-    def set_mode_offboard(self, *, nogps: bool = False) -> CommandHandle:
-        """The mode that takes external setpoints: PX4 OFFBOARD (main mode 6);
-        ArduPilot GUIDED (4), or GUIDED_NOGPS (20) with ``nogps``.
-
-        ArduCopter's GUIDED takes both attitude and position targets but needs a
-        position estimate (mocap vision gives one); GUIDED_NOGPS takes attitude targets
-        only. (ArduCopter reads SET_ATTITUDE_TARGET.thrust as thrust only with
-        GUID_OPTIONS bit 3; otherwise as a climb rate.)
-        """
-        with self._lock:
-            flavour = autopilot_flavour(self._autopilot) if self._autopilot >= 0 else "unknown"
-        if flavour == "ardupilot":
-            return self.set_mode("GUIDED_NOGPS" if nogps else "GUIDED")
-        return self.set_mode("OFFBOARD")
-
-    def land(self) -> CommandHandle:
-        """Land here: ArduPilot's LAND mode (custom mode 9); otherwise MAV_CMD_NAV_LAND
-        (yaw, latitude, longitude unset: NaN per the spec)."""
-        if self._is_ardupilot():
-            return self.set_mode("LAND")
-        return self.command_long(mavlink2.MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, 0.0), name="land")
-
-    def takeoff(self, alt_m: float) -> CommandHandle:
-        """MAV_CMD_NAV_TAKEOFF. ``alt_m`` goes out as param7 unchanged: ArduPilot reads
-        it relative to home, PX4 as AMSL (NaN there means PX4's MIS_TAKEOFF_ALT)."""
-        return self.command_long(
-            mavlink2.MAV_CMD_NAV_TAKEOFF, (0.0, 0.0, 0.0, math.nan, math.nan, math.nan, float(alt_m)), name="takeoff"
-        )
-
-    def set_message_interval(self, msg_id: int, hz: float | None) -> CommandHandle:
-        """Stream ``msg_id`` at ``hz``; 0 stops it, None restores the autopilot's default."""
-        if hz is None:
-            interval_us = 0.0
-        elif hz <= 0:
-            interval_us = -1.0
-        else:
-            interval_us = 1e6 / hz
-        return self.command_long(
-            mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL, (float(msg_id), interval_us), name=f"set_message_interval {msg_id}"
-        )
-
-    def request_message(self, msg_id: int) -> CommandHandle:
-        """MAV_CMD_REQUEST_MESSAGE: the autopilot sends ``msg_id`` once (see ``message()``)."""
-        return self.command_long(mavlink2.MAV_CMD_REQUEST_MESSAGE, (float(msg_id),), name=f"request_message {msg_id}")
-
-    def execute(self, request: Request) -> CommandHandle:
-        """The station's 'offboard' | 'arm' | 'disarm' | 'land' as commands."""
-        if request.vehicle != self.name:
-            return failed(request.action, -1, f"request for {request.vehicle!r} on link {self.name!r}")
-        actions = {"offboard": self.set_mode_offboard, "arm": self.arm, "disarm": self.disarm, "land": self.land}
-        act = actions.get(request.action)
-        if act is None:
-            return failed(request.action, -1, f"unknown action {request.action!r}")
-        return act()
-
-    def set_param(self, name: str, value: float, *, param_type: int | None = None) -> CommandHandle:
-        """PARAM_SET, resolved by the PARAM_VALUE echo. An int is sent as INT32 unless
-        ``param_type`` says otherwise (PX4 byte-wise encoding, ArduPilot cast). The handle
-        fails with ``"rejected"`` when the echoed value differs (the autopilot kept its
-        value); ``value`` is what the autopilot now holds."""
-        return self.commands.param_request(name, value, param_type)
-
-    def get_param(self, name: str) -> CommandHandle:
-        """PARAM_REQUEST_READ by name; the handle's ``value`` is the autopilot's."""
-        return self.commands.param_request(name, None, None)
 
     # --- status ------------------------------------------------------------------------
 
@@ -777,7 +495,27 @@ class MavlinkLink:
     @property
     def other_address_frames(self) -> int:
         """udpin: frames from addresses other than the locked vehicle's, ignored."""
-        return self._n_other_address
+        return self._peer.other_address_frames
+
+    @property
+    def peer_address(self) -> tuple[str, int] | None:
+        """udpin: the vehicle's address, locked at its first heartbeat (:mod:`.peer_lock`)."""
+        return self._peer.address
+
+    @property
+    def peer_moves(self) -> int:
+        """udpin: how often the lock moved to a new address (the old one silent)."""
+        return self._peer.moves
+
+    @property
+    def origin_confirmed(self) -> bool:
+        """An ArduPilot answered our SET_GPS_GLOBAL_ORIGIN with GPS_GLOBAL_ORIGIN."""
+        return self._ardupilot.origin_confirmed
+
+    @property
+    def thrust_is_thrust(self) -> bool:
+        """An ArduPilot confirmed GUID_OPTIONS bit 3 (SET_ATTITUDE_TARGET thrust is thrust)."""
+        return self._ardupilot.thrust_is_thrust
 
     def counters(self) -> LinkCounters:
         g = self._transport.guard
