@@ -15,11 +15,42 @@ from __future__ import annotations
 
 import logging
 import pathlib
+from typing import TYPE_CHECKING
 
-from gcs.adapters.bus import Bus
-from gcs.config import Config
+from gcs.core.control.steering import within_limits
+from gcs.core.interfaces import DriveCommand
+
+if TYPE_CHECKING:  # annotations only: the ros2 and mavlink links import this module for DriveLimits
+    from gcs.adapters.bus import Bus
+    from gcs.config import Config
 
 log = logging.getLogger("tandem.ugv")
+
+
+class DriveLimits:
+    """The ``[ugv]`` drive limits of the ros2 and mavlink links (their base), counted.
+
+    :meth:`limit` applies :func:`~gcs.core.control.steering.within_limits` (speed to
+    ``speed_max_mps``, steering to ``steer_limit_rad``, NaN refused) to a command before
+    it is sent, and counts what it did in :attr:`rejected` and :attr:`clipped`."""
+
+    def __init__(self, ugv_cfg) -> None:
+        self.steer_limit_rad = ugv_cfg.steer_limit_rad
+        self.speed_max_mps = ugv_cfg.speed_max_mps
+        self.rejected = 0
+        """Non-finite commands, not sent."""
+        self.clipped = 0
+        """Commands sent with their speed or steering clipped to the car's limits."""
+
+    def limit(self, cmd: DriveCommand) -> tuple[float, float] | None:
+        """(speed m/s, steering rad) within the limits, or None (counted) for a command
+        that must not be sent."""
+        limited = within_limits(cmd.speed_mps, cmd.steer_rad, self.speed_max_mps, self.steer_limit_rad)
+        if limited is None:
+            self.rejected += 1
+        elif limited[0] != cmd.speed_mps or limited[1] != cmd.steer_rad:
+            self.clipped += 1
+        return limited
 
 
 class _CloseWithBus:

@@ -34,7 +34,8 @@ from typing import NamedTuple
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.adapters.links.mavlink.link import MavlinkLink
-from gcs.core.control.steering import within_limits, yaw_rate_from_steer
+from gcs.adapters.links.ugv import DriveLimits
+from gcs.core.control.steering import yaw_rate_from_steer
 from gcs.core.interfaces import DriveCommand, UavStatus, UgvStatus
 
 log = logging.getLogger("tandem.ugv")
@@ -96,7 +97,7 @@ def decode_speed_yaw_rate(msg) -> SpeedYawRate:
     return SpeedYawRate(float(msg.vx), -float(msg.yaw_rate))
 
 
-class MavlinkUgvLink:
+class MavlinkUgvLink(DriveLimits):
     """:class:`~gcs.core.interfaces.UgvLink` over MAVLink, from ``[ugv.mavlink]`` and
     ``[mavlink]``. Opens at construction; :meth:`close` stops (always), disarms (only a
     rover this link armed and still holds) and closes.
@@ -119,19 +120,14 @@ class MavlinkUgvLink:
 
     def __init__(self, cfg, *, signing_key: bytes | None, tlog_path=None) -> None:
         u, m = cfg.ugv, cfg.mavlink
+        DriveLimits.__init__(self, u)
         self.name = u.name
         self.wheelbase_m = u.wheelbase_m
-        self.steer_limit_rad = u.steer_limit_rad
-        self.speed_max_mps = u.speed_max_mps
         self.link = MavlinkLink.for_vehicle(u.mavlink.url, sysid=u.mavlink.sysid, name=u.name, mavlink_cfg=m,
                                             signing_key=signing_key, tlog_path=tlog_path).open()
         # The acks (every retry), then a heartbeat that shows the new mode and arm state.
         self._engage_timeout_ns = int((m.command_timeout_s * (m.command_retries + 1) + m.heartbeat_timeout_s) * 1e9)
         self.seq = 0
-        self.rejected = 0
-        """Non-finite commands, not sent."""
-        self.clipped = 0
-        """Commands sent with their speed or steering clipped to the car's limits."""
         self.state = "idle"
         """``idle`` (never engaged), ``engaging``, ``engaged``, ``released`` (taken over
         by an operator, or the engagement failed: see :attr:`released_reason`)."""
@@ -237,13 +233,10 @@ class MavlinkUgvLink:
         self._update(st, now, heartbeat)
         if self.state == "released":
             return  # the operator's car now, or one that would not engage: hands off
-        limited = within_limits(cmd.speed_mps, cmd.steer_rad, self.speed_max_mps, self.steer_limit_rad)
+        limited = self.limit(cmd)
         if limited is None:
-            self.rejected += 1
             return
         speed, steer = limited
-        if speed != cmd.speed_mps or steer != cmd.steer_rad:
-            self.clipped += 1
         if self.state == "idle" and speed != 0.0 and st.connected:
             self._engage(st, now)
         elif self.state == "engaging" and speed == 0.0:
