@@ -48,6 +48,8 @@ class ZenohSettings:
     listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
     connect: tuple[str, ...] = ()
     multicast_scouting: bool = False
+    low_latency: bool = False
+    """``[zenoh] low_latency``: the low-latency unicast transport (QoS off)."""
     cfg: Config | None = field(default=None, repr=False)
     """With ``role``: the config whose ``[zenoh.security]`` the session applies."""
     role: str = ""
@@ -66,6 +68,11 @@ class ZenohSettings:
         conf.insert_json5("listen/endpoints", json.dumps(listen))
         conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        if self.low_latency:
+            # zenoh refuses lowlatency beside QoS; a peer without it negotiates the
+            # ordinary transport, so this end alone never breaks a link.
+            conf.insert_json5("transport/unicast/lowlatency", "true")
+            conf.insert_json5("transport/unicast/qos/enabled", "false")
         if not self.autoconnect:
             off = json.dumps({"router": [], "peer": []})
             conf.insert_json5("scouting/multicast/autoconnect", off)
@@ -293,7 +300,8 @@ def zenoh_settings(cfg: Config, *, role: str, name: str | None = None) -> ZenohS
     if z.security.mode == "per_run":
         log.warning("zenoh: security mode per_run but no credentials were provisioned (a process started "
                     "outside tandem run/sim): this session is unauthenticated")
-    common = dict(mode=z.mode, multicast_scouting=z.multicast_scouting, cfg=cfg, role=role, name=name)
+    common = dict(mode=z.mode, multicast_scouting=z.multicast_scouting, low_latency=z.low_latency, cfg=cfg,
+                  role=role, name=name)
     if role == z.hub:
         return ZenohSettings(listen=tuple(z.gcs_listen), connect=(), **common)
     # zenoh.direct_endpoints: the mocap's poses and the GCS's drive commands skip the hub
@@ -315,4 +323,5 @@ def router_settings(cfg: Config, *, listen: tuple[str, ...] | None = None) -> Ze
     ``dictionary_file`` and enforces the access rules, as the supervisor does in
     ``tandem run`` (:mod:`gcs.adapters.zenoh_security`)."""
     return ZenohSettings(mode="router", listen=tuple(listen or cfg.zenoh.gcs_listen), connect=(),
-                         multicast_scouting=False, cfg=cfg, role=zenoh_security.ROUTER)
+                         multicast_scouting=False, low_latency=cfg.zenoh.low_latency, cfg=cfg,
+                         role=zenoh_security.ROUTER)
