@@ -251,7 +251,9 @@ class Ros2Node:
         """A ROS 2 subscription (MS token); keeps the newest ``depth`` samples."""
         key = topic_key(self.domain_id, topic, msgtype)
         queue = _Queue(depth)
-        self._entities.append(self.session.declare_subscriber(key, queue))
+        # On zenoh's network thread (no hand-off to a Python thread): the arrival stamp
+        # is then the sample's, not a thread wake's later. The callback only appends.
+        self._entities.append(self.session.declare_subscriber(key, zenoh.handlers.Callback(queue, indirect=False)))
         self._token(endpoint_token_key(self.domain_id, self.zid, self.node_id, self._entity_id(), "MS",
                                        self.node_name, topic, msgtype, namespace=self.namespace))
         return Ros2Subscription(queue, msgtype, key)
