@@ -2,11 +2,15 @@
 
 Rules it keeps (ARCHITECTURE.md, and zenoh-python's own advice):
 
-- Every sample goes through a channel handler and is taken with ``try_recv`` from the
-  owner's loop; nothing runs inside a Zenoh callback, so nothing calls Zenoh from one.
+- Every sample goes through a handler and is taken with ``try_recv`` from the owner's
+  loop; nothing calls Zenoh from a callback. The notifying subscriptions' callback
+  (:class:`_NotifyingQueue`: stamp, append, set an event) runs on zenoh's network
+  thread itself; every other subscription is a ``RingChannel``.
 - Command topics publish with ``Priority.REAL_TIME``, ``express=True`` and
   ``CongestionControl.DROP``; their receivers keep only the newest sample
-  (``RingChannel(1)``): a late command is worse than none.
+  (``RingChannel(1)``): a late command is worse than none. DROP needs zenoh's
+  transmit queue, so the low-latency transport (which writes each put synchronously,
+  with no timeout) is never enabled: a receiver that stops reading must not block us.
 - Payloads are the schemas of :mod:`gcs.adapters.schemas`, decoded strictly. A payload that does
   not decode (or has the wrong encoding) is dropped, counted, and logged at most every
   few seconds; the node keeps running.
@@ -48,8 +52,6 @@ class ZenohSettings:
     listen: tuple[str, ...] = ("tcp/127.0.0.1:0",)
     connect: tuple[str, ...] = ()
     multicast_scouting: bool = False
-    low_latency: bool = False
-    """``[zenoh] low_latency``: the low-latency unicast transport (QoS off)."""
     cfg: Config | None = field(default=None, repr=False)
     """With ``role``: the config whose ``[zenoh.security]`` the session applies."""
     role: str = ""
@@ -68,11 +70,6 @@ class ZenohSettings:
         conf.insert_json5("listen/endpoints", json.dumps(listen))
         conf.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
         conf.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
-        if self.low_latency:
-            # zenoh refuses lowlatency beside QoS; a peer without it negotiates the
-            # ordinary transport, so this end alone never breaks a link.
-            conf.insert_json5("transport/unicast/lowlatency", "true")
-            conf.insert_json5("transport/unicast/qos/enabled", "false")
         if not self.autoconnect:
             off = json.dumps({"router": [], "peer": []})
             conf.insert_json5("scouting/multicast/autoconnect", off)
@@ -304,8 +301,7 @@ def zenoh_settings(cfg: Config, *, role: str, name: str | None = None) -> ZenohS
     if z.security.mode == "per_run":
         log.warning("zenoh: security mode per_run but no credentials were provisioned (a process started "
                     "outside tandem run/sim): this session is unauthenticated")
-    common = dict(mode=z.mode, multicast_scouting=z.multicast_scouting, low_latency=z.low_latency, cfg=cfg,
-                  role=role, name=name)
+    common = dict(mode=z.mode, multicast_scouting=z.multicast_scouting, cfg=cfg, role=role, name=name)
     if role == z.hub:
         return ZenohSettings(listen=tuple(z.gcs_listen), connect=(), **common)
     # zenoh.direct_endpoints: the mocap's poses and the GCS's drive commands skip the hub
@@ -327,5 +323,4 @@ def router_settings(cfg: Config, *, listen: tuple[str, ...] | None = None) -> Ze
     ``dictionary_file`` and enforces the access rules, as the supervisor does in
     ``tandem run`` (:mod:`gcs.adapters.zenoh_security`)."""
     return ZenohSettings(mode="router", listen=tuple(listen or cfg.zenoh.gcs_listen), connect=(),
-                         multicast_scouting=False, low_latency=cfg.zenoh.low_latency, cfg=cfg,
-                         role=zenoh_security.ROUTER)
+                         multicast_scouting=False, cfg=cfg, role=zenoh_security.ROUTER)

@@ -108,14 +108,6 @@ class Zenoh(_S):
     listens and the mocap and the UGV also connect: their poses and the drive commands
     take one hop instead of two through the hub (tandem run sets one; [] = off)."""
     multicast_scouting: bool
-    low_latency: bool
-    """Zenoh's low-latency unicast transport (``transport/unicast/lowlatency``, with
-    ``qos`` off as it requires): each message is written to the link by the sender
-    itself, no batching queue and no transmit task in between (measured ~10 % off the
-    mocap -> setpoint median on loopback). Priorities are then not kept and a put waits
-    for the link: for loopback and Unix sockets, not for a WiFi link that can congest.
-    Negotiated: a peer without it (a lab's zenohd, a robot's router) still connects,
-    over the ordinary transport."""
     security: ZenohSecurity
 
     def __post_init__(self) -> None:
