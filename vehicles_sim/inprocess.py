@@ -219,8 +219,8 @@ def simulate(
             if t >= next_mocap - 1e-12:
                 next_mocap += mocap_period
                 frame_no += 1
-                m = ugv.model
-                bodies = {cfg.ugv.name: ((m.x_m, m.y_m, UGV_BODY_HEIGHT_M), quat_from_euler(0.0, 0.0, m.yaw_rad))}
+                car = ugv.model
+                bodies = {cfg.ugv.name: ((car.x_m, car.y_m, UGV_BODY_HEIGHT_M), quat_from_euler(0.0, 0.0, car.yaw_rad))}
                 for name, u in uavs.items():
                     bodies[name] = (u.quad.position_m, u.quad.quaternion_wxyz)
                 samples = mocap.frame(t, bodies)

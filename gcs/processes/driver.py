@@ -20,7 +20,7 @@ the Zenoh and MAVLink adapters. What a cycle does is written once, here:
 from __future__ import annotations
 
 import logging
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import NamedTuple
 
 from gcs.adapters.recorder import event_row
@@ -61,7 +61,7 @@ class StationDriver:
         self,
         cfg: Config,
         *,
-        uavs: dict[str, UavLink],
+        uavs: Mapping[str, UavLink],
         ugv: UgvLink,
         truth: TruthSource | None = None,
         recorder=None,

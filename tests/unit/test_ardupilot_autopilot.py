@@ -168,15 +168,16 @@ def test_attitude_thrust_is_a_climb_rate_unless_guid_options_bit_3(cfg, design):
     assert rig2.ap.attitude_target.thrust == pytest.approx(0.3)  # thrust as thrust, as PX4
 
 
-def test_climb_rate_of_thrust_follows_arducopter():
-    class P:
-        params = {"MPC_Z_VEL_MAX_UP": 2.5, "MPC_Z_VEL_MAX_DN": 1.5}
-
-    f = Autopilot._climb_rate_of
-    assert f(P, 0.5) == 0.0
-    assert f(P, 1.0) == pytest.approx(2.5) and f(P, 0.75) == pytest.approx(1.25)
-    assert f(P, 0.0) == pytest.approx(-1.5) and f(P, 0.25) == pytest.approx(-0.75)
-    assert f(P, 7.0) == pytest.approx(2.5)  # clipped to 0..1 first
+def test_climb_rate_of_thrust_follows_arducopter(cfg, design):
+    # A real Autopilot (a compiled build's methods take no stand-in ``self``).
+    ap = Rig(cfg, design).ap
+    up, dn = ap.params["MPC_Z_VEL_MAX_UP"], ap.params["MPC_Z_VEL_MAX_DN"]
+    assert up > 0.0 and dn > 0.0
+    f = ap._climb_rate_of
+    assert f(0.5) == 0.0
+    assert f(1.0) == pytest.approx(up) and f(0.75) == pytest.approx(0.5 * up)
+    assert f(0.0) == pytest.approx(-dn) and f(0.25) == pytest.approx(-0.5 * dn)
+    assert f(7.0) == pytest.approx(up)  # clipped to 0..1 first
 
 
 def test_gcs_failsafe_lands_after_fs_gcs_timeout(cfg, design):

@@ -1,5 +1,6 @@
 """The OptiTrack-like mocap model: noise level, latency window, dropouts, determinism."""
 
+import dataclasses
 import numpy as np
 import pytest
 
@@ -39,7 +40,7 @@ def test_same_seed_same_samples_and_outliers():
     _, a = run(5, n=500)
     _, b = run(5, n=500)
     assert a == b
-    params = MocapParams(**{**P.__dict__, "outlier_probability": 0.5, "dropout_probability": 0.0})
+    params = dataclasses.replace(P, outlier_probability=0.5, dropout_probability=0.0)
     m, out = run(2, n=400, params=params)
     far = sum(1 for s in out if abs(s.position_m[0] - 1.0) > 0.2)
     assert far == m.outliers and 150 < far < 250

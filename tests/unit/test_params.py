@@ -26,7 +26,7 @@ CFG = load_config()
 )
 def test_every_model_parameter_comes_from_the_config(section, cls, model_only):
     config_keys = set(msgspec.structs.asdict(section))
-    missing = {f.name for f in dataclasses.fields(cls)} - config_keys - model_only
+    missing = {f.name for f in dataclasses.fields(cls) if f.init} - config_keys - model_only
     assert not missing, f"{cls.__name__} would use its own defaults for {missing}"
 
 

@@ -41,6 +41,7 @@ import math
 from gcs.adapters.links import flavours as fl
 from gcs.core.control.position import GRAVITY_MPS2
 from vehicles_sim.autopilot import ardupilot_params as apm
+from vehicles_sim.autopilot.state import AutopilotState
 from vehicles_sim.autopilot.types import AttitudeSetpoint, Nav, Result, Severity, _Failsafe
 
 
@@ -88,7 +89,7 @@ _CLIMB_GAIN_PER_S = 2.0
 """ArduPilot climb-rate thrust: the vertical-speed loop gain (as DESCEND's)."""
 
 
-class ArduPilotFlavour:
+class ArduPilotFlavour(AutopilotState):
     """ArduCopter's rules on :class:`~vehicles_sim.autopilot.commander.Autopilot`: it
     reads and writes the autopilot's mode, setpoint, estimate and failsafe state."""
 
@@ -165,6 +166,7 @@ class ArduPilotFlavour:
         vertical-speed loop, the setpoint's thrust dropped) unless bit 3 makes it thrust."""
         if int(self.params["GUID_OPTIONS"]) & apm.GUID_OPTIONS_THRUST_AS_THRUST:
             return sp
+        assert sp.thrust is not None  # attitude_setpoint calls it only with a thrust
         self._climb_mps = self._climb_rate_of(sp.thrust)
         return dataclasses.replace(sp, thrust=None)  # the thrust is flown from the climb rate
 
@@ -204,10 +206,12 @@ class ArduPilotFlavour:
     def _climb_thrust(self) -> float:
         """Collective thrust for the climb rate asked: hover thrust plus a vertical-speed
         loop, tilt-compensated; idle on the ground unless it asks to climb."""
-        if self._landed and self._climb_mps <= 0.0:
+        climb_mps = self._climb_mps
+        assert climb_mps is not None  # a climb-rate setpoint is being flown
+        if self._landed and climb_mps <= 0.0:
             return 0.0
         vz = self.velocity_mps[2] if self.position_valid else self._baro_vz
-        az = _CLIMB_GAIN_PER_S * (self._climb_mps - vz)
+        az = _CLIMB_GAIN_PER_S * (climb_mps - vz)
         az = min(max(az, -0.5 * GRAVITY_MPS2), 0.5 * GRAVITY_MPS2)
         roll, pitch, _ = self.rpy_rad
         tilt = max(math.cos(roll) * math.cos(pitch), 0.5)

@@ -23,6 +23,7 @@ Pure: no sockets, clocks or files.
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from typing import ClassVar
 
 from vehicles_sim.autopilot.px4_params import MAV_PARAM_TYPE_REAL32, ParamSpec, Params
 
@@ -136,8 +137,8 @@ class ArduPilotParams(Params):
     docstring). ``defaults`` / ``overrides`` as for PX4 (ArduPilot names)."""
 
     flavour = "ardupilot"
-    specs = SPECS
-    by_name = BY_NAME
+    specs: ClassVar[tuple[ParamSpec, ...]] = SPECS
+    by_name: ClassVar[Mapping[str, ParamSpec]] = BY_NAME  # the base's declared types (mypyc insists)
 
     def __init__(self, *, defaults: Mapping[str, float] | None = None, overrides: Mapping[str, float] | None = None) -> None:
         self._derived: dict[str, float] = {}

@@ -43,7 +43,9 @@ and GUID_TIMEOUT failsafes) is :mod:`vehicles_sim.autopilot.ardupilot`, a mixin 
 class; the few places where the flavours' rules differ choose inline on ``flavour``.
 The class is assembled from mixins, one per PX4 module: this one (commander,
 navigator), :mod:`~vehicles_sim.autopilot.estimate` (EKF2 with vision) and
-:mod:`~vehicles_sim.autopilot.control` (mc_pos_control).
+:mod:`~vehicles_sim.autopilot.control` (mc_pos_control). They are chained as single
+bases over the state :mod:`~vehicles_sim.autopilot.state` declares (mypyc compiles single
+inheritance only), in the order a mixin list would give.
 """
 
 from __future__ import annotations
@@ -56,10 +58,9 @@ from gcs.core.control.position import AttitudeTarget, PositionPID, PositionPIDPa
 from gcs.core.estimation import BodyEstimator, EstimatorParams
 from gcs.core.frames import quat_normalize
 from vehicles_sim.autopilot import px4_params
-from vehicles_sim.autopilot.ardupilot import AP_GUIDED, ArduPilotFlavour
+from vehicles_sim.autopilot.ardupilot import AP_GUIDED
 from vehicles_sim.autopilot.ardupilot import AP_RTL  # noqa: F401 (re-exported: the nodes read commander.AP_RTL)
 from vehicles_sim.autopilot.control import FlightControl
-from vehicles_sim.autopilot.estimate import OnboardEstimate
 from vehicles_sim.autopilot.px4_params import Params
 from vehicles_sim.autopilot.types import (  # the vocabulary; re-exported for the nodes
     AttitudeSetpoint,
@@ -110,7 +111,7 @@ _OBL_ACTIONS: dict[int, tuple[Nav, str]] = {
 
 
 
-class Autopilot(FlightControl, OnboardEstimate, ArduPilotFlavour):
+class Autopilot(FlightControl):  # -> OnboardEstimate -> ArduPilotFlavour (autopilot/state.py)
     """Step signature: ``update(t_s, *, rpy_rad, rates_radps, baro_alt_m, ground_contact)
     -> motor speed commands (rad/s, motors 1-4)`` at the attitude rate."""
 

@@ -13,6 +13,7 @@ import math
 
 from gcs.core.control.position import GRAVITY_MPS2, AttitudeTarget, PositionReference, attitude_from_accel
 from gcs.core.frames import euler_from_quat, wrap_pi
+from vehicles_sim.autopilot.estimate import OnboardEstimate
 from vehicles_sim.autopilot.types import (
     _DESCEND_GAIN_PER_S,
     _HOLD_RADIUS_M,
@@ -31,7 +32,7 @@ _BRAKE_ACCEL_MPS2 = 2.0
 _BRAKE_TILT_RAD = 0.25
 
 
-class FlightControl:
+class FlightControl(OnboardEstimate):
     _att_cache: tuple | None = None
     """(setpoint, MPC_TILTMAX_AIR, roll, pitch, yaw): the attitude a quaternion setpoint
     flies, kept while the same setpoint is flown (ticks outnumber setpoints 2:1)."""
@@ -66,7 +67,7 @@ class FlightControl:
             if not self._stale_hold:
                 # The stream went stale: brake and hold where the vehicle is now.
                 self._stale_hold = True
-                self._hold = list(self.position_m)
+                self._hold = list(self.position_m)  # type: ignore[arg-type]  # valid: set
                 self._hold_yaw = self.rpy_rad[2]
                 self._ref_active = False
             nav = Nav.AUTO_LOITER

@@ -19,10 +19,11 @@ from collections.abc import Sequence
 
 from gcs.core.control.position import GRAVITY_MPS2
 from gcs.core.frames import quat_normalize
+from vehicles_sim.autopilot.ardupilot import ArduPilotFlavour
 from vehicles_sim.autopilot.types import VISION_TIMEOUT_S, Severity, _VISION_FRESH_S, _VISION_STAMP_WINDOW_S
 
 
-class OnboardEstimate:
+class OnboardEstimate(ArduPilotFlavour):
     """Vision in (:meth:`vision`), the estimate out, updated once a tick by
     :meth:`_update_estimate`; state on the autopilot object."""
 
@@ -70,6 +71,7 @@ class OnboardEstimate:
         est = self.estimator.estimate(t_s) if self.estimator.initialised else None
         valid = est is not None and est.age_s <= VISION_TIMEOUT_S and int(self.params["EKF2_EV_CTRL"]) & 0b11 != 0
         if valid and t_s - self._vision_t_s <= _VISION_FRESH_S:
+            assert est is not None  # valid
             self.position_m = est.position_m
             self.velocity_mps = est.velocity_mps
             if self.home_m is None and self._landed and not self.armed:
@@ -97,6 +99,7 @@ class OnboardEstimate:
             elif self._landed:
                 vx = vy = 0.0
             if valid:
+                assert est is not None
                 z, vz = est.position_m[2], est.velocity_mps[2]
             else:
                 z = self._baro_z if self._baro_z is not None else self.position_m[2]

@@ -19,6 +19,7 @@ import math
 import struct
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
+from typing import ClassVar
 
 # MAV_PARAM_TYPE values (MAVLink common.xml).
 MAV_PARAM_TYPE_INT32 = 6
@@ -127,8 +128,8 @@ class Params:
     """
 
     flavour = "px4"
-    specs: tuple[ParamSpec, ...] = SPECS
-    by_name: Mapping[str, ParamSpec] = BY_NAME
+    specs: ClassVar[tuple[ParamSpec, ...]] = SPECS
+    by_name: ClassVar[Mapping[str, ParamSpec]] = BY_NAME
 
     def __init__(self, *, defaults: Mapping[str, float] | None = None, overrides: Mapping[str, float] | None = None) -> None:
         self._values: dict[str, float] = {s.name: s.default for s in self.specs}

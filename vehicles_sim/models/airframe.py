@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -56,7 +56,7 @@ class QuadrotorParams:
 
     mass_kg: float = 1.10
     """All-up mass with battery (QDrone class, ~1.1 kg)."""
-    inertia_kgm2: Vec3 = (0.0110, 0.0120, 0.0210)
+    inertia_kgm2: Sequence[float] = (0.0110, 0.0120, 0.0210)  # a Vec3 after __post_init__
     """Principal moments (J_x, J_y, J_z) about body FLU axes; fixed by the team
     (0.36 m X frame, battery on the belly, slightly asymmetric)."""
     arm_length_m: float = 0.18
@@ -74,10 +74,13 @@ class QuadrotorParams:
     """Idle speed while armed (~10 % of max speed, ~1 % of max thrust per motor)."""
     motor_speed_max_radps: float = 1000.0
     """Full-throttle speed (~9500 rpm); with k_f above, hover is at ~71 % of it."""
-    drag_coeff_Ns_per_m: Vec3 = (0.20, 0.20, 0.30)
+    drag_coeff_Ns_per_m: Sequence[float] = (0.20, 0.20, 0.30)  # a Vec3 after __post_init__
     """Linear (rotor + body) drag per world axis on air-relative velocity (estimate;
     identified values for ~1 kg quadrotors are of order 0.1-0.5 N s/m)."""
     gravity_mps2: float = 9.81
+    # mix()'s constants (set in __post_init__). Declared so that a compiled (mypyc)
+    # build has the slot; not an init argument, not compared, not shown.
+    _mix_k: tuple[float, ...] = field(default=(), init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         # Accept any 3-sequence (config lists) but store hashable float tuples.
@@ -178,7 +181,7 @@ def mix(params: QuadrotorParams, thrust_N: float, torque_Nm: Sequence[float]) ->
     tau_y = tau_y if _isfinite(tau_y) else 0.0
     tau_z = tau_z if _isfinite(tau_z) else 0.0
 
-    kf, w_min, w_max, f_min, f_max, inv_4d, km, inv_kf = params._mix_k  # type: ignore[attr-defined]
+    kf, w_min, w_max, f_min, f_max, inv_4d, km, inv_kf = params._mix_k
     rx, ry = tau_x * inv_4d, tau_y * inv_4d
     yz = 0.25 * tau_z / km if km > 0.0 else 0.0
 

@@ -178,7 +178,7 @@ class Quadrotor:
             self._wx, self._wy, self._wz = (float(c) for c in rates_radps)
         if motor_speeds_radps is None:
             w0 = params.motor_speed_min_radps if self.landed else params.hover_motor_speed_radps
-            speeds = (w0, w0, w0, w0)
+            speeds: tuple[float, ...] = (w0, w0, w0, w0)
         else:
             lo, hi = params.motor_speed_min_radps, params.motor_speed_max_radps
             speeds = tuple(min(max(float(w), lo), hi) for w in motor_speeds_radps)

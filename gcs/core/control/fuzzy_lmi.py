@@ -369,7 +369,7 @@ def _solve_lmis(
             status=status,
         )
 
-    kappa_min = float(kappa.value)
+    kappa_min = float(kappa.value)  # type: ignore[arg-type]  # solved: not None
     if not kappa_min <= gain_bound**2 * (1.0 + 1e-6):
         raise InfeasibleDesign(
             f"Theorem {theorem} (eq. {eq}): the gain bound needs sqrt(kappa) = "
@@ -377,8 +377,8 @@ def _solve_lmis(
             condition="gain bound",
             status="infeasible",
         )
-    q_val = 0.5 * (q_var.value + q_var.value.T)
-    k_class = [np.linalg.solve(q_val, y.value.T).T for y in y_var]  # Y Q^-1, Q symmetric
+    q_val = 0.5 * (q_var.value + q_var.value.T)  # type: ignore[union-attr]
+    k_class = [np.linalg.solve(q_val, y.value.T).T for y in y_var]  # type: ignore[union-attr]  # Y Q^-1, Q symmetric
     return q_val, k_class, status
 
 

@@ -21,6 +21,16 @@ from collections.abc import Sequence
 
 import numpy as np
 
+def _rebuild(cls, fields: dict):
+    return cls(**fields)
+
+
+def _reduce_frozen(obj) -> tuple:
+    """Pickle a frozen dataclass by its init fields: a compiled (mypyc) frozen
+    dataclass cannot be unpickled attribute by attribute (sweep workers get designs)."""
+    return _rebuild, (type(obj), {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj) if f.init})
+
+
 __all__ = ["N_INPUTS", "N_PREMISES", "N_RULES", "N_STATES", "TSFuzzyModel"]
 
 N_STATES = 6
@@ -81,10 +91,13 @@ class TSFuzzyModel:
     ``i ^ 4`` share their vertex system); the 8 rules are kept as in the paper.
     """
 
-    inertia_kgm2: tuple[float, float, float]
+    inertia_kgm2: Sequence[float]  # a 3-tuple after __post_init__ (checked there)
     """Principal moments of inertia (Jx, Jy, Jz), kg m^2."""
-    rate_bounds_radps: tuple[float, float, float]
+    rate_bounds_radps: Sequence[float]  # a 3-tuple after __post_init__
     """Premise bounds b_i: p, q, r are assumed in [-b_i, +b_i], rad/s (eq. 9)."""
+
+    def __reduce__(self) -> tuple:
+        return _reduce_frozen(self)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "inertia_kgm2", _three_positive("inertia_kgm2", self.inertia_kgm2))
@@ -96,8 +109,8 @@ class TSFuzzyModel:
     def from_inertia(
         cls,
         *,
-        inertia_kgm2: tuple[float, float, float],
-        rate_bounds_radps: tuple[float, float, float],
+        inertia_kgm2: Sequence[float],
+        rate_bounds_radps: Sequence[float],
     ) -> TSFuzzyModel:
         """Model for inertia (Jx, Jy, Jz) kg m^2 and symmetric rate bounds (b_p, b_q, b_r) rad/s."""
         return cls(inertia_kgm2=tuple(inertia_kgm2), rate_bounds_radps=tuple(rate_bounds_radps))

@@ -71,7 +71,7 @@ class Projection(NamedTuple):
     """Arc length of the closest point, in [0, length_m]; continuous (segments, not vertices)."""
     lateral_m: float
     """Signed cross-track distance, positive when the point is LEFT of the path direction."""
-    index: int
+    index: int  # type: ignore[assignment]  # (shadows tuple.index; mypy objects)
     """Index of the path segment (vertex index..index+1) holding the closest point."""
     heading_rad: float
     """Path heading at s_m, in (-pi, pi]."""
