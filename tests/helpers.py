@@ -52,3 +52,35 @@ def tandem(*args: str, **kw):
 
     return subprocess.Popen([sys.executable, "-m", "gcs.cli", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True, **kw)
+
+
+def _compiled() -> bool:
+    from vehicles_sim import native
+
+    return native.mode() == "compiled"
+
+
+COMPILED = _compiled()
+"""The hot modules run as the mypyc build (setup.py, vehicles_sim/native.py): monkeypatching
+their classes or module globals does not reach compiled callers (calls are bound at
+compile time)."""
+
+
+def pure_python_marks(reason: str = "monkeypatches a module that mypyc compiled") -> list:
+    """``needs_pure_python`` (CI runs these again under TANDEM_PURE=1: .ci/run) and a skip
+    when this process runs the compiled build."""
+    import pytest
+
+    return [pytest.mark.needs_pure_python,
+            pytest.mark.skipif(COMPILED, reason=f"{reason}; runs under TANDEM_PURE=1 (.ci/run)")]
+
+
+def needs_pure_python(reason: str = "monkeypatches a module that mypyc compiled"):
+    """Decorator form of :func:`pure_python_marks`."""
+
+    def mark(test):
+        for m in pure_python_marks(reason):
+            test = m(test)
+        return test
+
+    return mark

@@ -12,6 +12,11 @@ import vehicles_sim.uav
 from gcs.config import load_config
 from gcs.core.control.fuzzy import FuzzyAttitudeController, design_for
 from vehicles_sim.inprocess import simulate
+from helpers import pure_python_marks
+
+# Records the attitude law by patching vehicles_sim.uav's FuzzyAttitudeController: no
+# effect on a compiled uav.py, so pure Python only (every test here reads that recording).
+pytestmark = pure_python_marks("records the attitude law by patching vehicles_sim.uav")
 
 AGGRESSIVE = pathlib.Path(__file__).resolve().parents[2] / "config" / "aggressive.toml"
 

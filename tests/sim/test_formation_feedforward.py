@@ -7,6 +7,7 @@ import pytest
 import gcs.core.station as station_mod
 from gcs.config import load_config
 from vehicles_sim.inprocess import simulate
+from helpers import needs_pure_python
 
 FOLLOWERS = [
     {"name": "uav1", "sysid": 1, "mavlink": "udp:127.0.0.1:14580", "mode": "eq5", "distance_m": 0.3,
@@ -26,6 +27,7 @@ def x_rms_m(res) -> float:
     return float(np.sqrt(np.mean(ex**2)))
 
 
+@needs_pure_python("patches Station._leader_yaw_accel")
 @pytest.mark.parametrize("seed", [None, 2])
 def test_leader_yaw_acceleration_feed_forward_cuts_the_offset_followers_x_error(seed, monkeypatch):
     cfg = load_config(overrides=S_LAP)

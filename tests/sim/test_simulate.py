@@ -9,6 +9,7 @@ import pytest
 from gcs.config import load_config
 from gcs.core.metrics import PAPER_BOUNDS as PAPER
 from vehicles_sim.inprocess import simulate
+from helpers import needs_pure_python
 
 
 def assert_within_paper(metrics, scale=1.0):
@@ -153,6 +154,7 @@ def test_cli_gains_infeasible_exits_1(tmp_path):
     assert doc["feasible"] is False and "Theorem 4" in doc["condition"]
 
 
+@needs_pure_python("patches MocapModel.frame")
 def test_mocap_loss_of_the_uav_in_flight_hands_it_to_its_autopilot_which_lands():
     """Occlude the UAV for good mid-mission: the GCS fails safe, stops streaming and asks
     the autopilot to land; the simulated autopilot descends level and lands."""

@@ -11,6 +11,7 @@ import pytest
 from gcs.core.control.formation import FormationParams
 from gcs.core.control.trajectory import Path
 from gcs.core.metrics import PAPER_BOUNDS, SCHEMA, MetricsAccumulator, metrics_document, metrics_table
+from helpers import needs_pure_python
 
 STRAIGHT = Path.from_waypoints([[0.0, 0.0], [10.0, 0.0]], spacing_m=0.01)
 ABOVE = FormationParams(mode="offset", distance_m=0.0, offset_m=(0.0, 0.0), height_m=1.0)
@@ -160,6 +161,7 @@ def test_metrics_table_lists_every_figure_beside_the_paper_bound():
     assert len(lines) == 1 + len(UGV_KEYS) + len(UAV_KEYS) + 4
 
 
+@needs_pure_python("patches formation_reference (vacuous when compiled)")
 def test_scoring_does_not_use_the_controllers_formation_reference(monkeypatch):
     # A wrong eq. 5 in the controller must show in the score: metrics computes x_RF from
     # the paper's definition itself, so corrupting the controller's function changes nothing.
