@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from gcs.config import Config, config_to_dict, load_config
+from vehicles_sim import native
 
 SCHEMA = "tandem.bench.v1"
 
@@ -139,6 +140,8 @@ def run_bench(*, config_path=None, quick: bool = False, stack: bool = True) -> d
     doc: dict = {
         "schema": SCHEMA,
         "machine": machine(),
+        # What ran: the mypyc-compiled modules or pure Python, and why (vehicles_sim/native.py).
+        "native": native.mode(),
         "gcs_cycle_us": {"p50": _pct(cycles, 50) / 1e3, "p99": _pct(cycles, 99) / 1e3},
         "mocap_to_setpoint_ms": {"p50": math.nan, "p99": math.nan},
         "simulate_realtime_factor": rtf,
@@ -161,7 +164,7 @@ def _lookup(doc: dict, dotted: str):
 
 
 def format_report(doc: dict) -> str:
-    lines = [f"machine: {doc['machine']}", f"{'figure':<32}{'value':>12}  target"]
+    lines = [f"machine: {doc['machine']}", f"native: {doc.get('native', '?')}", f"{'figure':<32}{'value':>12}  target"]
     rows = [
         ("gcs_cycle_us.p50", "us"),
         ("gcs_cycle_us.p99", "us"),
