@@ -54,6 +54,18 @@ def tandem(*args: str, **kw):
                             stderr=subprocess.PIPE, text=True, start_new_session=True, **kw)
 
 
+def finished_run(reaper, out, *args: str, timeout_s: float = 240.0) -> dict:
+    """``tandem run --no-viewer ARGS --out OUT`` to its end (reaped also when the test
+    fails); asserts exit 0 (showing both streams when not) and returns its metrics.json."""
+    import json
+
+    p = tandem("run", "--no-viewer", *args, "--out", str(out))
+    reaper(p)
+    stdout, stderr = p.communicate(timeout=timeout_s)
+    assert p.returncode == 0, f"stdout:\n{stdout}\nstderr:\n{stderr}"
+    return json.loads((out / "metrics.json").read_text())
+
+
 def _compiled() -> bool:
     from vehicles_sim import native
 

@@ -15,7 +15,7 @@ import json
 import time
 
 import pytest
-from helpers import processes_mentioning, tandem, wait_until
+from helpers import finished_run, processes_mentioning, wait_until
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
@@ -98,11 +98,7 @@ def test_tandem_run_completes_with_the_uav_in_ardupilot_flavour(tmp_path, itest,
         tmp_path, {"team": {"followers": [itest.follower(autopilot="ardupilot")]}}, resolve=False
     )
     out = tmp_path / "run"
-    p = tandem("run", "--no-viewer", "--config", str(path), "--out", str(out))
-    reaper(p)
-    stdout, stderr = p.communicate(timeout=240)
-    assert p.returncode == 0, f"stdout:\n{stdout}\nstderr:\n{stderr}"
-    m = json.loads((out / "metrics.json").read_text())
+    m = finished_run(reaper, out, "--config", str(path))
     assert m["completed"] is True and m["failsafes"] == []
     for (group, key), bound in PAPER_BOUNDS.items():
         if key not in ("roll_max_deg", "pitch_max_deg"):

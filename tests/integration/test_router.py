@@ -1,14 +1,13 @@
 """`tandem router`: zenoh's own router mode as the hub of a run whose every process is
 its client (no tandem process listens on Zenoh), with the run's authentication."""
 
-import json
 import queue
 import signal
 import threading
 import time
 
 import pytest
-from helpers import processes_mentioning, tandem
+from helpers import finished_run, processes_mentioning, tandem
 
 from gcs.config import load_config
 from gcs.processes.launcher import free_port
@@ -54,11 +53,7 @@ def test_run_completes_with_every_node_a_client_of_tandem_router(tmp_path, reape
     assert (router_dir / "zenoh" / "dictionary.txt").stat().st_mode & 0o077 == 0
 
     out = tmp_path / "run"
-    run = tandem("run", "--no-viewer", "--config", str(clients), "--out", str(out))
-    reaper(run)
-    stdout, stderr = run.communicate(timeout=240)
-    assert run.returncode == 0, f"stdout:\n{stdout}\nstderr:\n{stderr}"
-    m = json.loads((out / "metrics.json").read_text())
+    m = finished_run(reaper, out, "--config", str(clients))
     assert m["completed"] is True and m["failsafes"] == []
     # The run kept the router's endpoint (tandem run did not pick a hub of its own).
     assert load_config(out / "config.toml").zenoh.connect == [endpoint]

@@ -7,7 +7,7 @@ import signal
 import time
 
 import pytest
-from helpers import processes_mentioning, tandem
+from helpers import finished_run, processes_mentioning, tandem
 
 from gcs.config import load_config
 from gcs.core.metrics import PAPER_BOUNDS
@@ -91,11 +91,7 @@ def test_run_in_position_mode_for_stock_autopilots(tmp_path, reaper):
     cfg_path = tmp_path / "position.toml"
     cfg_path.write_text(DEFAULT_CONFIG_PATH.read_text().replace('setpoint_mode = "attitude"', 'setpoint_mode = "position"'))
     out = tmp_path / "run"
-    p = tandem("run", "--no-viewer", "--config", str(cfg_path), "--out", str(out))
-    reaper(p)
-    stdout, stderr = p.communicate(timeout=240)
-    assert p.returncode == 0, f"stdout:\n{stdout}\nstderr:\n{stderr}"
-    m = json.loads((out / "metrics.json").read_text())
+    m = finished_run(reaper, out, "--config", str(cfg_path))
     assert m["completed"] is True
     for (group, key), bound in PAPER_BOUNDS.items():
         if group == "uav" and key in ("x_max_m", "y_max_m", "z_max_m", "yaw_max_deg"):

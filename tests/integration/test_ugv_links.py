@@ -9,7 +9,7 @@ import types
 
 import pytest
 import zenoh
-from helpers import processes_mentioning, tandem, wait_until
+from helpers import finished_run, processes_mentioning, wait_until
 # The UGV node tests' Stack fixture (every child reaped, also on failure) and starter.
 from test_ugv_mocap_nodes import stack, start_ugv  # noqa: F401
 
@@ -231,11 +231,7 @@ def test_simulated_rover_arms_in_guided_drives_and_stops_on_silence(tmp_path, st
 def _run(tmp_path, link, reaper):
     cfg_path = save_config(load_config(overrides={"ugv": {"link": link}}), tmp_path / f"{link}.toml")
     out = tmp_path / f"run_{link}"
-    p = tandem("run", "--no-viewer", "--config", str(cfg_path), "--out", str(out))
-    reaper(p)
-    stdout, stderr = p.communicate(timeout=240)
-    assert p.returncode == 0, f"stdout:\n{stdout}\nstderr:\n{stderr}"
-    m = json.loads((out / "metrics.json").read_text())
+    m = finished_run(reaper, out, "--config", str(cfg_path))
     assert m["completed"] is True and m["failsafes"] == []
     for (group, key), bound in PAPER_BOUNDS.items():
         if group == "ugv":
