@@ -6,12 +6,12 @@ code, which mypyc compiles to C. Measured: ~4x the real-time factor (default sce
 ~50x -> ~200x real time; README "Compiled build"), with bit-identical results
 (tests/sim/test_golden_metrics.py pins them).
 
-``pip install [-e] .`` compiles the modules in ``vehicles_sim.native.COMPILED`` with
+``pip install [-e] .`` compiles the modules in ``gcs.native.COMPILED`` with
 mypyc into one shared library plus a small extension beside each ``.py`` (the ``.py``
 files stay: they are the pure-Python fallback). No compiler, a mypyc error or
 ``TANDEM_PURE=1`` at build time gives the same package, pure Python. A successful build
 writes ``vehicles_sim/_native_manifest.json`` (the sha256 of every compiled source)
-beside the library; at run time ``vehicles_sim.native`` loads the compiled modules only
+beside the library; at run time ``gcs.native`` loads the compiled modules only
 if every source still matches it, else all of them from their ``.py``.
 Everything else is in pyproject.toml.
 """
@@ -30,8 +30,8 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 
 def _native():
-    """vehicles_sim/native.py by path (importing the package would run its guard)."""
-    spec = importlib.util.spec_from_file_location("_tandem_native_build", os.path.join(HERE, "vehicles_sim", "native.py"))
+    """gcs/native.py by path (importing the package would run its guard)."""
+    spec = importlib.util.spec_from_file_location("_tandem_native_build", os.path.join(HERE, "gcs", "native.py"))
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
@@ -49,7 +49,7 @@ class OptionalBuildExt(build_ext):
     All or nothing: the per-module extensions are stubs that import the one shared
     library, so after any failure every extension already built is removed again
     (a stub without its library would break the import of its module). A success
-    writes the manifest the run-time guard checks (vehicles_sim/native.py)."""
+    writes the manifest the run-time guard checks (gcs/native.py)."""
 
     def _manifest_path(self) -> str:
         lib = self.get_ext_fullpath(NATIVE.LIBRARY)

@@ -1,5 +1,5 @@
-# First: decide whether the mypyc-compiled modules may load (vehicles_sim/native.py:
-# standard library only, not the simulator; it must run before any gcs.core module).
-import vehicles_sim.native as _native
+# First: decide whether the mypyc-compiled modules may load (gcs/native.py: standard
+# library only; it must run before any gcs.core module).
+from gcs import native as _native
 
 _native.install()

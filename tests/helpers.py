@@ -67,13 +67,13 @@ def finished_run(reaper, out, *args: str, timeout_s: float = 240.0) -> dict:
 
 
 def _compiled() -> bool:
-    from vehicles_sim import native
+    from gcs import native
 
     return native.mode() == "compiled"
 
 
 COMPILED = _compiled()
-"""The hot modules run as the mypyc build (setup.py, vehicles_sim/native.py): monkeypatching
+"""The hot modules run as the mypyc build (setup.py, gcs/native.py): monkeypatching
 their classes or module globals does not reach compiled callers (calls are bound at
 compile time)."""
 

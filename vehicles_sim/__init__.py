@@ -1,4 +1,5 @@
-# First: decide whether the mypyc-compiled modules may load (vehicles_sim/native.py).
-from vehicles_sim import native as _native
+# First: decide whether the mypyc-compiled modules may load (gcs/native.py; the
+# decision is made once per process, whichever package is imported first).
+from gcs import native as _native
 
 _native.install()

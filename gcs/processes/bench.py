@@ -19,7 +19,7 @@ import time
 import numpy as np
 
 from gcs.config import Config, config_to_dict, load_config
-from vehicles_sim import native
+from gcs import native
 
 SCHEMA = "tandem.bench.v1"
 
@@ -140,7 +140,7 @@ def run_bench(*, config_path=None, quick: bool = False, stack: bool = True) -> d
     doc: dict = {
         "schema": SCHEMA,
         "machine": machine(),
-        # What ran: the mypyc-compiled modules or pure Python, and why (vehicles_sim/native.py).
+        # What ran: the mypyc-compiled modules or pure Python, and why (gcs/native.py).
         "native": native.mode(),
         "gcs_cycle_us": {"p50": _pct(cycles, 50) / 1e3, "p99": _pct(cycles, 99) / 1e3},
         "mocap_to_setpoint_ms": {"p50": math.nan, "p99": math.nan},

@@ -15,7 +15,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 CHILD = r"""
 import json, sys
-from vehicles_sim import native
+from gcs import native
 import vehicles_sim.uav, gcs.core.station, gcs.core.control.path
 from gcs.config import load_config
 from vehicles_sim.inprocess import simulate

@@ -58,10 +58,7 @@ def test_simulator_models_and_autopilot_import_no_transport():
 def test_gcs_imports_the_simulator_only_in_its_simulate_wiring():
     allowed = {ROOT / "gcs" / "cli.py", ROOT / "gcs" / "api.py", ROOT / "gcs" / "processes" / "bench.py"}
     files = [f for f in ROOT.joinpath("gcs").rglob("*.py") if f not in allowed]
-    # gcs/__init__.py runs the compiled build's guard first (vehicles_sim/native.py:
-    # standard library only, not the simulator).
-    guard = "gcs/__init__.py imports vehicles_sim.native"
-    assert [b for b in _offending(files, {"vehicles_sim"}) if b != guard] == []
+    assert _offending(files, {"vehicles_sim"}) == []
 
 
 def test_the_checker_sees_a_violation(tmp_path):

@@ -1,4 +1,4 @@
-"""The compiled build's guard (vehicles_sim/native.py): compiled only with a library and
+"""The compiled build's guard (gcs/native.py): compiled only with a library and
 a manifest that every compiled source still matches; pure Python otherwise, all or nothing."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from vehicles_sim import native
+from gcs import native
 
 SUFFIX = importlib.machinery.EXTENSION_SUFFIXES[0]
 
@@ -77,13 +77,13 @@ def test_the_source_finder_loads_every_compiled_module_from_its_py(tmp_path):
         assert spec.origin == str(tmp_path / rel)
         assert isinstance(spec.loader, importlib.machinery.SourceFileLoader)
     assert finder.find_spec("gcs.cli") is None  # not compiled: the usual finders
-    assert finder.find_spec("vehicles_sim.native") is None
+    assert finder.find_spec("gcs.native") is None
 
 
 def test_the_list_matches_the_tree():
     root = pathlib.Path(native.ROOT)
     assert all((root / rel).is_file() for rel in native.COMPILED)
-    assert "vehicles_sim/native.py" not in native.COMPILED  # the guard itself stays Python
+    assert "gcs/native.py" not in native.COMPILED  # the guard itself stays Python
 
 
 def test_this_process_has_decided_and_reports_one_mode():
