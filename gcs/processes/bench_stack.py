@@ -4,6 +4,11 @@
   process receiving the MAVLink setpoint computed from it, and to the UGV process
   receiving its DriveCmd — joined from the processes' traces (``gcs.adapters.trace``) on one
   host clock.
+- ``mocap_to_setpoint_ms.floor``: the same figure for the stack's hops with nothing in
+  them (:mod:`gcs.processes.bench_floor`), run right before each traced run, and
+  ``over_floor_p50`` / ``over_floor_p99``: the stack's percentile over the floor's. This
+  shared VM's floor moves by 2x from one minute to the next; the ratio is what a change
+  of ours moves.
 - ``stack_cpu_percent``: CPU time of every process of the run (launcher included) per
   second of real time, from /proc, without and with the viewer.
 """
@@ -22,6 +27,7 @@ import time
 import numpy as np
 
 from gcs.config import Config
+from gcs.processes.bench_floor import floor_chain
 from gcs.processes.launcher import run_stack
 from gcs.adapters.trace import ENV as TRACE_ENV
 from gcs.adapters.trace import load as load_trace
@@ -181,8 +187,10 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
     loop_nv, loop_v, loop_off = [], [], []
     per_vehicle: dict[str, list[float]] = {}
     stages: dict[str, list[float]] = {}
+    floors: list[dict] = []
     uavs = [f.name for f in cfg.team.followers]
     for _ in range(runs):
+        floors.append(floor_chain(10.0 if quick else 20.0, rate_hz=cfg.mocap.rate_hz))
         cpu, trace, run = run_traced(cfg, viewer=False)
         cpu_nv.append(cpu)
         loop_nv.append(_gcs_loop(run))
@@ -205,11 +213,17 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
     except ImportError:
         pass
     a = np.asarray(lat_all) if lat_all else np.asarray([np.nan])
+    p50, p99 = float(np.percentile(a, 50)), float(np.percentile(a, 99))
+    floor = {k: statistics.median(f[k] for f in floors) for k in ("p50", "p99", "samples")}
     return {
         "mocap_to_setpoint_ms": {
-            "p50": float(np.percentile(a, 50)),
-            "p99": float(np.percentile(a, 99)),
+            "p50": p50,
+            "p99": p99,
             "samples": len(lat_all),
+            # The hops alone, measured just before (bench_floor), and the stack over them.
+            "floor": floor,
+            "over_floor_p50": _ratio(p50, floor["p50"]),
+            "over_floor_p99": _ratio(p99, floor["p99"]),
             "by_vehicle": {k: {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)), "samples": len(v)}
                            for k, v in per_vehicle.items() if v},
             # The first UAV's path cut at the GCS's trace points (stages_ms).

@@ -57,3 +57,13 @@ def test_the_report_judges_what_run_mcap_costs_the_loop_p99():
     assert "1.200" in line and line.endswith("MISSED")
     # No run without run.mcap (a figure missing): no verdict rather than a wrong one.
     assert "mcap_p99_ratio" not in format_report(_doc(1200.0, float("nan")))
+
+
+def test_the_report_prints_the_floor_and_the_stack_over_it():
+    from gcs.processes.bench import format_report
+
+    doc = _doc(1000.0, 1000.0)
+    doc["mocap_to_setpoint_ms"].update(floor={"p50": 0.4, "p99": 1.0, "samples": 1080},
+                                       over_floor_p50=1.5, over_floor_p99=2.0)
+    line = next(x for x in format_report(doc).splitlines() if "floor" in x)
+    assert "0.400" in line and "1.50x p50" in line and "2.00x p99" in line

@@ -1,0 +1,228 @@
+"""The floor under ``mocap_to_setpoint_ms``: the stack's hops with nothing in them.
+
+Three processes, as the UAV's path in ``tandem run``: a publisher puts a
+:class:`~gcs.adapters.schemas.MocapPose` (msgspec, as the mocap does) at the mocap rate
+on Zenoh over a unixsock-stream endpoint (tandem run's direct endpoint; DATA_HIGH,
+express, as the mocap's publisher); a relay takes it in a Zenoh callback on zenoh's own
+thread (``indirect=False``, as the GCS), wakes its main thread with an Event, decodes it
+and sends a SET_ATTITUDE_TARGET with pymavlink over UDP; a receiver parses it with
+pymavlink and stamps it. No controller, no simulated vehicle, no other traffic: what
+this machine's scheduler, Zenoh and loopback cost the path before the GCS computes
+anything. ``tandem bench`` runs it right before each traced stack run, so both see the
+same machine, and reports the stack's latency over it (issue 12: on this shared 2-vCPU
+VM the same chain measured p50 0.42-1.17 ms from one minute to the next).
+
+``python -m gcs.processes.bench_floor {pub,relay,rx} ...`` are the three roles;
+:func:`floor_chain` runs them and joins their stamps (one host clock,
+``time.monotonic_ns``).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+import numpy as np
+
+_READY = "floor ready"
+
+
+def _session(listen: str | None = None, connect: str | None = None):
+    import zenoh
+
+    conf = zenoh.Config()
+    conf.insert_json5("scouting/multicast/enabled", "false")
+    conf.insert_json5("listen/endpoints", json.dumps([listen] if listen else []))
+    conf.insert_json5("connect/endpoints", json.dumps([connect] if connect else []))
+    return zenoh.open(conf)
+
+
+def _pub(endpoint: str, out: pathlib.Path, seconds: float, rate_hz: float) -> None:
+    import zenoh
+
+    from gcs.adapters import schemas
+    from gcs.adapters.schemas import MocapPose
+
+    stamps: list[tuple[int, int]] = []
+    with _session(connect=endpoint) as s:
+        pub = s.declare_publisher("floor/pose", priority=zenoh.Priority.DATA_HIGH, express=True,
+                                  congestion_control=zenoh.CongestionControl.DROP)
+        enc = zenoh.Encoding(MocapPose.encoding())
+        time.sleep(1.0)  # the session's link up before the first frame
+        period_ns = int(1e9 / rate_hz)
+        nxt = time.monotonic_ns()
+        for seq in range(int(seconds * rate_hz)):
+            nxt += period_ns
+            d = (nxt - time.monotonic_ns()) / 1e9
+            if d > 0:
+                time.sleep(d)
+            t = time.monotonic_ns()
+            stamps.append((seq, t))
+            pub.put(schemas.encode(MocapPose(t_ns=t, seq=seq, body="uav1", position_m=(1.0, 2.0, 1.0),
+                                             quaternion_wxyz=(1.0, 0.0, 0.0, 0.0), tracking_valid=True)),
+                    encoding=enc)
+        time.sleep(0.3)  # the last frames through before the session closes
+    out.write_text(json.dumps(stamps))
+
+
+def _until_stdin_closes() -> threading.Event:
+    """Set when the parent closes our stdin (its way to say the chain is done; a
+    signal would skip the receiver's write of its stamps)."""
+    done = threading.Event()
+
+    def watch() -> None:
+        sys.stdin.read()
+        done.set()
+
+    threading.Thread(target=watch, daemon=True).start()
+    return done
+
+
+def _relay(endpoint: str, rx_port: int, deadline_ns: int) -> None:
+    os.environ.setdefault("MAVLINK20", "1")
+    import zenoh
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    from gcs.adapters import schemas
+    from gcs.adapters.schemas import MocapPose
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    dest = ("127.0.0.1", rx_port)
+
+    class _Udp:
+        def write(self, buf: bytes) -> None:
+            sock.sendto(buf, dest)
+
+    mav = mavlink2.MAVLink(_Udp(), srcSystem=255, srcComponent=190)
+    queue: list = []
+    wake = threading.Event()
+
+    def on_sample(sample) -> None:  # zenoh's thread: append and wake only, as the GCS
+        queue.append(sample.payload.to_bytes())
+        wake.set()
+
+    done = _until_stdin_closes()
+    try:
+        with _session(listen=endpoint) as s:
+            s.declare_subscriber("floor/pose", zenoh.handlers.Callback(on_sample, indirect=False))
+            print(_READY, flush=True)
+            while time.monotonic_ns() < deadline_ns and not done.is_set():
+                wake.wait(0.05)
+                wake.clear()
+                while queue:
+                    p = schemas.decode(queue.pop(0), MocapPose)
+                    mav.send(mavlink2.MAVLink_set_attitude_target_message(
+                        p.seq & 0xFFFFFFFF, 1, 1, 0, list(p.quaternion_wxyz), 0.0, 0.0, 0.0, 0.5))
+    finally:
+        sock.close()
+
+
+def _rx(out: pathlib.Path, deadline_ns: int) -> None:
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink.dialects.v20 import common as mavlink2
+
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.settimeout(0.05)
+    mav = mavlink2.MAVLink(None)
+    got: list[tuple[int, int]] = []
+    done = _until_stdin_closes()
+    print(f"{_READY} {sock.getsockname()[1]}", flush=True)
+    try:
+        while time.monotonic_ns() < deadline_ns and not done.is_set():
+            try:
+                buf = sock.recv(2048)
+            except socket.timeout:
+                continue
+            t = time.monotonic_ns()
+            for m in mav.parse_buffer(buf) or []:
+                got.append((m.time_boot_ms, t))
+    finally:
+        sock.close()
+    out.write_text(json.dumps(got))
+
+
+def _ready_line(proc: subprocess.Popen, timeout_s: float) -> str:
+    """The child's ready line, or RuntimeError with what it printed instead."""
+    box: list[str] = []
+
+    def read() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if line.startswith(_READY):
+                box.append(line.strip())
+                return
+
+    t = threading.Thread(target=read, daemon=True)
+    t.start()
+    t.join(timeout_s)
+    if not box:
+        raise RuntimeError(f"bench floor: {proc.args[3]} not ready within {timeout_s:g} s (exit {proc.poll()})")
+    return box[0]
+
+
+def floor_chain(seconds: float = 10.0, *, rate_hz: float = 120.0) -> dict:
+    """Run the three-process chain for ``seconds``; p50/p99 (ms) and samples of mocap
+    publish -> MAVLink setpoint parsed, the first second left out (links warming up)."""
+    tmp = pathlib.Path(tempfile.mkdtemp(prefix="tandem-floor-"))
+    endpoint = f"unixsock-stream/{tmp / 'floor.sock'}"
+    deadline_ns = time.monotonic_ns() + int((seconds + 8.0) * 1e9)
+    py = [sys.executable, "-m", "gcs.processes.bench_floor"]
+    procs: list[subprocess.Popen] = []
+
+    def spawn(*args: str) -> subprocess.Popen:
+        p = subprocess.Popen([*py, *args], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+                             text=True)
+        procs.append(p)
+        return p
+
+    try:
+        rx = spawn("rx", str(tmp / "rx.json"), str(deadline_ns))
+        port = int(_ready_line(rx, 20.0).split()[-1])
+        relay = spawn("relay", endpoint, str(port), str(deadline_ns))
+        _ready_line(relay, 20.0)
+        pub = spawn("pub", endpoint, str(tmp / "pub.json"), str(seconds), str(rate_hz))
+        pub.wait(timeout=seconds + 20.0)
+        for p in (relay, rx):  # the relay first: the receiver still takes its last sends
+            assert p.stdin is not None
+            p.stdin.close()
+            p.wait(timeout=10.0)
+        sent = dict(json.loads((tmp / "pub.json").read_text()))
+        got = json.loads((tmp / "rx.json").read_text())
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+            p.wait()
+            for f in (p.stdin, p.stdout):
+                if f is not None and not f.closed:
+                    f.close()
+    skip = int(rate_hz)  # the first second
+    lat = [(t - sent[seq]) / 1e6 for seq, t in got if seq in sent and seq >= skip]
+    a = np.asarray(lat) if lat else np.asarray([np.nan])
+    return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "samples": len(lat)}
+
+
+def main(argv: list[str]) -> int:
+    role = argv[0]
+    if role == "pub":
+        _pub(argv[1], pathlib.Path(argv[2]), float(argv[3]), float(argv[4]))
+    elif role == "relay":
+        _relay(argv[1], int(argv[2]), int(argv[3]))
+    elif role == "rx":
+        _rx(pathlib.Path(argv[1]), int(argv[2]))
+    else:
+        print(f"bench_floor: unknown role {role!r}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
