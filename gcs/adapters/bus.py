@@ -4,7 +4,7 @@ Rules it keeps (ARCHITECTURE.md, and zenoh-python's own advice):
 
 - Every sample goes through a handler and is taken with ``try_recv`` from the owner's
   loop; nothing calls Zenoh from a callback. The notifying subscriptions' callback
-  (:class:`_NotifyingQueue`: stamp, append, set an event) runs on zenoh's network
+  (:class:`_NotifyingQueue`: stamp, append, set a :class:`Wake`) runs on zenoh's network
   thread itself; every other subscription is a ``RingChannel``.
 - Command topics publish with ``Priority.REAL_TIME``, ``express=True`` and
   ``CongestionControl.DROP``; their receivers keep only the newest sample
@@ -30,7 +30,7 @@ import threading
 import time
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Generic, TypeVar
+from typing import Generic, Sequence, TypeVar
 
 import msgspec
 import zenoh
@@ -94,20 +94,48 @@ class ZenohSettings:
         return zenoh_security.security_options(self.cfg, role=self.role, user=user, password=password)
 
 
+class Wake:
+    """The wake-up of one waiting loop, set from Zenoh callbacks: a bare lock held while
+    nothing is pending, released by :meth:`set`. Not a ``threading.Event``: its set()
+    and wait() are pure-Python ``Condition`` code that runs cold on zenoh's thread and
+    on the woken loop at every mocap frame; a cross-thread handoff after 8 ms idle
+    measured p50 13-22 us with this lock against 35 us with an Event (issue 12).
+    Sets coalesce; :meth:`wait` consumes them (no clear())."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._lock.acquire()
+
+    def set(self) -> None:
+        if self._lock.locked():
+            try:
+                self._lock.release()
+            except RuntimeError:  # another callback released it first: already set
+                pass
+
+    def is_set(self) -> bool:
+        return not self._lock.locked()
+
+    def wait(self, timeout: float) -> bool:
+        """Until set or ``timeout`` s; True when it was set (and is now consumed)."""
+        return self._lock.acquire(timeout=max(0.0, timeout))
+
+
 class _NotifyingQueue:
-    """A bounded queue filled by a Zenoh callback that only appends and sets an event
+    """A bounded queue filled by a Zenoh callback that only stamps, appends and wakes
     (it calls nothing of Zenoh), so a loop can wake the moment a sample arrives
     instead of at its next tick. Keeps the arrival time of the newest sample."""
 
-    def __init__(self, depth: int, event: threading.Event) -> None:
+    def __init__(self, depth: int, wake: Wake | threading.Event | None) -> None:
         self._q: deque = deque(maxlen=depth)
-        self._event = event
+        self._wake = wake
         self.last_arrival_ns = 0
 
     def __call__(self, sample: zenoh.Sample) -> None:
         self.last_arrival_ns = time.monotonic_ns()
         self._q.append(sample)
-        self._event.set()
+        if self._wake is not None:
+            self._wake.set()
 
     def try_recv(self):
         try:
@@ -170,6 +198,28 @@ class Publisher(Generic[M]):
     def put(self, msg: M) -> None:
         self._pub.put(schemas.encode(msg), encoding=self._encoding)  # type: ignore[arg-type]
         self.sent += 1
+
+
+class FramePublisher(Generic[M]):
+    """The bodies of one mocap frame, put back to back so that they leave together:
+    every body but the frame's last is put batched (not express) and the last express,
+    at one priority (DATA_HIGH), so zenoh sends what waits in the batch with it. The
+    GCS cycles on a frame's last body; sent one express put per body, the last arrived
+    p50 95-100 us after the first here, sent this way 65-70 us (two interleaved pairs of
+    traced tandem runs, issue 12). Each body's key has one publisher of each kind."""
+
+    def __init__(self, batched: dict[str, Publisher[M]], express: dict[str, Publisher[M]]) -> None:
+        self._batched = batched
+        self._express = express
+
+    def put_frame(self, poses: Sequence[tuple[str, M]]) -> None:
+        """Put ``(body, message)`` pairs in order, the last one express."""
+        last = len(poses) - 1
+        for i, (body, msg) in enumerate(poses):
+            (self._express if i == last else self._batched)[body].put(msg)
+
+    def sent(self, body: str) -> int:
+        return self._batched[body].sent + self._express[body].sent
 
 
 class AliveWatch:
@@ -263,15 +313,29 @@ class Bus:
         self._entities.append(pub)
         return Publisher(pub, schema)
 
+    def frame_publisher(self, keys: dict[str, str], schema: type[M]) -> FramePublisher[M]:
+        """Publishers for the bodies of one mocap frame (``keys``: body -> key), sent
+        together by :meth:`FramePublisher.put_frame`."""
+        def declare(key: str, express: bool) -> Publisher[M]:
+            pub = self.session.declare_publisher(key, priority=zenoh.Priority.DATA_HIGH, express=express,
+                                                 congestion_control=zenoh.CongestionControl.DROP)
+            self._entities.append(pub)
+            return Publisher(pub, schema)
+
+        return FramePublisher({b: declare(k, False) for b, k in keys.items()},
+                              {b: declare(k, True) for b, k in keys.items()})
+
     def subscribe(self, key: str, schema: type[M], *, depth: int = 1) -> Subscription[M]:
         """Keep the newest ``depth`` samples (``RingChannel``): older ones are overwritten."""
         sub = self.session.declare_subscriber(key, zenoh.handlers.RingChannel(depth))
         self._entities.append(sub)
         return Subscription(key=key, schema=schema, _sub=sub)
 
-    def subscribe_notify(self, key: str, schema: type[M], event: threading.Event, *, depth: int = 16) -> Subscription[M]:
-        """Like :meth:`subscribe`, and ``event`` is set when a sample arrives."""
-        queue = _NotifyingQueue(depth, event)
+    def subscribe_notify(self, key: str, schema: type[M], wake: Wake | threading.Event | None, *,
+                         depth: int = 16) -> Subscription[M]:
+        """Like :meth:`subscribe`, each sample stamped with its arrival on our clock
+        (``last_arrival_ns``), and ``wake`` (a :class:`Wake`) set when one arrives."""
+        queue = _NotifyingQueue(depth, wake)
         # indirect=False: called on zenoh's network thread itself, not handed to a Python
         # thread of zenoh-python's first (one thread wake less per sample: traced tandem
         # runs' mocap -> setpoint p50 -6 %, p99 -9 %). Safe because the callback only

@@ -4,7 +4,7 @@ Three processes, as the UAV's path in ``tandem run``: a publisher puts a
 :class:`~gcs.adapters.schemas.MocapPose` (msgspec, as the mocap does) at the mocap rate
 on Zenoh over a unixsock-stream endpoint (tandem run's direct endpoint; DATA_HIGH,
 express, as the mocap's publisher); a relay takes it in a Zenoh callback on zenoh's own
-thread (``indirect=False``, as the GCS), wakes its main thread with an Event, decodes it
+thread (``indirect=False``, as the GCS), wakes its main thread (:class:`~gcs.adapters.bus.Wake`, as the GCS), decodes it
 and sends a SET_ATTITUDE_TARGET with pymavlink over UDP; a receiver parses it with
 pymavlink and stamps it. No controller, no simulated vehicle, no other traffic: what
 this machine's scheduler, Zenoh and loopback cost the path before the GCS computes
@@ -91,6 +91,7 @@ def _relay(endpoint: str, rx_port: int, deadline_ns: int) -> None:
     from pymavlink.dialects.v20 import common as mavlink2
 
     from gcs.adapters import schemas
+    from gcs.adapters.bus import Wake
     from gcs.adapters.schemas import MocapPose
 
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -102,7 +103,7 @@ def _relay(endpoint: str, rx_port: int, deadline_ns: int) -> None:
 
     mav = mavlink2.MAVLink(_Udp(), srcSystem=255, srcComponent=190)
     queue: list = []
-    wake = threading.Event()
+    wake = Wake()
 
     def on_sample(sample) -> None:  # zenoh's thread: append and wake only, as the GCS
         queue.append(sample.payload.to_bytes())
@@ -115,7 +116,6 @@ def _relay(endpoint: str, rx_port: int, deadline_ns: int) -> None:
             print(_READY, flush=True)
             while time.monotonic_ns() < deadline_ns and not done.is_set():
                 wake.wait(0.05)
-                wake.clear()
                 while queue:
                     p = schemas.decode(queue.pop(0), MocapPose)
                     mav.send(mavlink2.MAVLink_set_attitude_target_message(

@@ -46,7 +46,13 @@ from gcs.adapters.links.mavlink.signing import signing_key_from_config
 log = logging.getLogger("tandem.gcs")
 
 # A frame missing a body (occluded, dropped) is used this long after its first body.
-_PARTIAL_FRAME_WAIT_NS = 2_000_000
+# A frame's bodies leave the mocap together (bus.FramePublisher); in traced tandem
+# runs the last arrived after the first p50 50 us, p99 0.65 ms, p99.9 1.1-1.3 ms, max
+# 2 ms (two runs, 3555 and 3576 frames). Waiting longer delays every occluded frame
+# (the simulated mocap drops 1 % of bodies: 2 % of frames, which set the p99 of
+# mocap_to_setpoint_ms at 2 ms plus a frame's latency); a body later than this is not
+# lost, it starts a cycle of its own at once (FrameGate.due).
+_PARTIAL_FRAME_WAIT_NS = 1_000_000
 # After done/aborted the loop runs this much longer so the last disarm acks arrive.
 _LINGER_S = 0.5
 _STATUS_HZ = 5.0

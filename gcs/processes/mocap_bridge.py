@@ -220,7 +220,7 @@ def _bridge(cfg, src, vehicle_of, frames: _Frames, stop, deadline_ns, t_end) -> 
 
     vehicles = list(src.bodies)
     with Bus(zenoh_settings(cfg, role="mocap"), deployment=cfg.deployment.name, node="mocap-bridge") as bus:
-        pubs = {v: bus.publisher(bus.keys.mocap_pose(v), MocapPose, express=True) for v in vehicles}
+        pubs = bus.frame_publisher({v: bus.keys.mocap_pose(v) for v in vehicles}, MocapPose)
         status_pub = bus.publisher(bus.keys.mocap_bridge_status(), MocapBridgeStatus)
         state, error = "connecting", ""
         book: RateBook | None = None
@@ -260,12 +260,11 @@ def _bridge(cfg, src, vehicle_of, frames: _Frames, stop, deadline_ns, t_end) -> 
                 kind = msg[0]
                 if kind == "frame":
                     _, seq, t_exp, t_rx, bodies = msg
-                    tracked = {}
-                    for v, pos, quat in frame_poses(bodies, vehicle_of, src.up_axis, book, t_rx):
-                        pubs[v].put(MocapPose(t_ns=max(0, t_exp), seq=seq, body=v, position_m=pos,
-                                              quaternion_wxyz=quat, tracking_valid=True))
-                        tracked[v] = t_exp
-                    book.frame(t_rx, tracked)
+                    poses = [(v, MocapPose(t_ns=max(0, t_exp), seq=seq, body=v, position_m=pos,
+                                           quaternion_wxyz=quat, tracking_valid=True))
+                             for v, pos, quat in frame_poses(bodies, vehicle_of, src.up_axis, book, t_rx)]
+                    pubs.put_frame(poses)  # the frame's bodies together (bus.FramePublisher)
+                    book.frame(t_rx, {v: t_exp for v, _ in poses})
                     if state == "stalled":
                         state = "connected"
                 elif kind == "connected":

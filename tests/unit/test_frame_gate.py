@@ -40,3 +40,16 @@ def test_partial_frame_waits_then_goes_and_watchdog_runs_without_frames():
     g.offer(pose("ugv1", 9), 31 * MS)
     g.offer(pose("uav1", 9), 31 * MS + 10)
     assert g.due(31 * MS + 20) == 31 * MS + 10
+
+
+def test_a_body_later_than_the_partial_wait_runs_a_cycle_of_its_own_at_once():
+    # gcs_node's _PARTIAL_FRAME_WAIT_NS is sized by the measured spread of a frame's
+    # arrivals; a body beyond it must still reach the station, without a second wait.
+    g = FrameGate({"ugv1", "uav1"}, partial_wait_ns=1 * MS, watchdog_ns=15 * MS)
+    g.take(0)
+    g.offer(pose("ugv1", 3), 10 * MS)
+    assert g.due(11 * MS) == 11 * MS
+    assert [p.body for p in g.take(11 * MS)] == ["ugv1"]
+    g.offer(pose("uav1", 3), 11 * MS + 300_000)  # the same frame's late body
+    assert g.due(11 * MS + 300_000) is not None
+    assert [p.body for p in g.take(11 * MS + 300_000)] == ["uav1"]

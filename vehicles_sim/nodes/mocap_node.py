@@ -85,7 +85,7 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
     with Bus(zenoh_settings(cfg, role="mocap"), deployment=cfg.deployment.name, node="mocap") as bus:
         keys = bus.keys
         sub = bus.subscribe(keys.truth_all(), Truth, depth=64)
-        pubs = {b: bus.publisher(keys.mocap_pose(b), MocapPose, express=True) for b in bodies}
+        pubs = bus.frame_publisher({b: keys.mocap_pose(b) for b in bodies}, MocapPose)
         vision: dict[str, VisionSender] = {}
         if cfg.mavlink.vision_path == "direct":
             from gcs.adapters.links.mavlink.signing import signing_key_from_config
@@ -128,18 +128,18 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
             while pending and pending[0][0] <= now:
                 _, seq, samples = heapq.heappop(pending)
                 trace("pub", seq, time.monotonic_ns())
-                for smp in samples:  # a frame's bodies go out back to back, as one NatNet packet
-                    t_ns = int(round(smp.t_exposure_s * 1e9))
-                    pubs[smp.body].put(
-                        MocapPose(
-                            t_ns=t_ns,
-                            seq=seq,
-                            body=smp.body,
-                            position_m=smp.position_m,
-                            quaternion_wxyz=smp.quaternion_wxyz,
-                            tracking_valid=smp.tracking_valid,
-                        )
-                    )
+                # A frame's bodies go out together, as one NatNet packet.
+                pubs.put_frame([
+                    (smp.body, MocapPose(
+                        t_ns=int(round(smp.t_exposure_s * 1e9)),
+                        seq=seq,
+                        body=smp.body,
+                        position_m=smp.position_m,
+                        quaternion_wxyz=smp.quaternion_wxyz,
+                        tracking_valid=smp.tracking_valid,
+                    ))
+                    for smp in samples
+                ])
                 for smp in samples:  # vision after the GCS's poses: the GCS's path is the tight one
                     vs = vision.get(smp.body)
                     if vs is not None and smp.tracking_valid:

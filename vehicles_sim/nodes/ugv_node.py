@@ -30,7 +30,6 @@ import argparse
 import math
 import pathlib
 import sys
-import threading
 import time
 
 # First: importing it sets MAVLINK20 before anything imports pymavlink.
@@ -61,8 +60,7 @@ class _ZenohDrive:
         # A queue deep enough that a flood (garbage or not) between two ticks cannot
         # evict the valid newest command, as a one-sample ring did; every sample is
         # drained and judged each tick. Notifying only to learn arrival times (trace).
-        self._sub = bus.subscribe_notify(bus.keys.drive(cfg.ugv.name), DriveCmd, threading.Event(),
-                                         depth=_DRIVE_QUEUE_DEPTH)
+        self._sub = bus.subscribe_notify(bus.keys.drive(cfg.ugv.name), DriveCmd, None, depth=_DRIVE_QUEUE_DEPTH)
         self._trace = trace
 
     @property
