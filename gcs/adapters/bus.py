@@ -205,8 +205,9 @@ class FramePublisher(Generic[M]):
     every body but the frame's last is put batched (not express) and the last express,
     at one priority (DATA_HIGH), so zenoh sends what waits in the batch with it. The
     GCS cycles on a frame's last body; sent one express put per body, the last arrived
-    p50 95-100 us after the first here, sent this way 65-70 us (two interleaved pairs of
-    traced tandem runs, issue 12). Each body's key has one publisher of each kind."""
+    p50 93-102 us after the first here, sent this way 65-70 us (two interleaved pairs of
+    traced tandem runs, issue 12). If the last put raised, the batched ones before it
+    still leave with zenoh's next batch. Each body's key has one publisher of each kind."""
 
     def __init__(self, batched: dict[str, Publisher[M]], express: dict[str, Publisher[M]]) -> None:
         self._batched = batched
@@ -334,12 +335,13 @@ class Bus:
     def subscribe_notify(self, key: str, schema: type[M], wake: Wake | threading.Event | None, *,
                          depth: int = 16) -> Subscription[M]:
         """Like :meth:`subscribe`, each sample stamped with its arrival on our clock
-        (``last_arrival_ns``), and ``wake`` (a :class:`Wake`) set when one arrives."""
+        (``last_arrival_ns``), and ``wake`` (a :class:`Wake`; None: stamping only) set
+        when one arrives."""
         queue = _NotifyingQueue(depth, wake)
         # indirect=False: called on zenoh's network thread itself, not handed to a Python
         # thread of zenoh-python's first (one thread wake less per sample: traced tandem
         # runs' mocap -> setpoint p50 -6 %, p99 -9 %). Safe because the callback only
-        # stamps, appends and sets an event; it never calls zenoh or blocks.
+        # stamps, appends and sets the wake; it never calls zenoh or blocks.
         sub = self.session.declare_subscriber(key, zenoh.handlers.Callback(queue, indirect=False))
         self._entities.append(sub)
         return Subscription(key=key, schema=schema, _sub=queue)

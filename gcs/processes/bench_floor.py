@@ -3,14 +3,15 @@
 Three processes, as the UAV's path in ``tandem run``: a publisher puts a
 :class:`~gcs.adapters.schemas.MocapPose` (msgspec, as the mocap does) at the mocap rate
 on Zenoh over a unixsock-stream endpoint (tandem run's direct endpoint; DATA_HIGH,
-express, as the mocap's publisher); a relay takes it in a Zenoh callback on zenoh's own
+express, as the last body of the mocap's frame); a relay takes it in a Zenoh callback on zenoh's own
 thread (``indirect=False``, as the GCS), wakes its main thread (:class:`~gcs.adapters.bus.Wake`, as the GCS), decodes it
 and sends a SET_ATTITUDE_TARGET with pymavlink over UDP; a receiver parses it with
-pymavlink and stamps it. No controller, no simulated vehicle, no other traffic: what
+pymavlink and stamps it. The relay runs with the GCS's GIL switch interval. No controller, no simulated vehicle, no other traffic: what
 this machine's scheduler, Zenoh and loopback cost the path before the GCS computes
-anything. ``tandem bench`` runs it right before each traced stack run, so both see the
-same machine, and reports the stack's latency over it (issue 12: on this shared 2-vCPU
-VM the same chain measured p50 0.42-1.17 ms from one minute to the next).
+anything. It is the UAV's path (the UGV's has no MAVLink hop): ``tandem bench`` runs
+it right before each traced stack run, so both see the same machine, and reports the
+first UAV's latency over it (issue 12: on this shared 2-vCPU VM the same chain
+measured p50 0.42-1.17 ms from one minute to the next).
 
 ``python -m gcs.processes.bench_floor {pub,relay,rx} ...`` are the three roles;
 :func:`floor_chain` runs them and joins their stamps (one host clock,
@@ -22,6 +23,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import shutil
 import socket
 import subprocess
 import sys
@@ -29,9 +31,11 @@ import tempfile
 import threading
 import time
 
-import numpy as np
-
 _READY = "floor ready"
+# The GCS's GIL switch interval (gcs_node._SWITCH_INTERVAL_S), for the relay.
+_SWITCH_INTERVAL_S = 0.0005
+# Fewer frames than this share of those sent (after the first second): a broken chain.
+_MIN_SHARE = 0.9
 
 
 def _session(listen: str | None = None, connect: str | None = None):
@@ -94,7 +98,9 @@ def _relay(endpoint: str, rx_port: int, deadline_ns: int) -> None:
     from gcs.adapters.bus import Wake
     from gcs.adapters.schemas import MocapPose
 
+    sys.setswitchinterval(_SWITCH_INTERVAL_S)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))  # loopback only, not the wildcard an unbound sendto takes
     dest = ("127.0.0.1", rx_port)
 
     class _Udp:
@@ -149,6 +155,15 @@ def _rx(out: pathlib.Path, deadline_ns: int) -> None:
     out.write_text(json.dumps(got))
 
 
+def _stderr_tail(proc: subprocess.Popen) -> str:
+    if proc.stderr is None:
+        return ""
+    try:
+        return proc.stderr.read()[-2000:].strip()
+    except (OSError, ValueError):
+        return ""
+
+
 def _ready_line(proc: subprocess.Popen, timeout_s: float) -> str:
     """The child's ready line, or RuntimeError with what it printed instead."""
     box: list[str] = []
@@ -164,21 +179,30 @@ def _ready_line(proc: subprocess.Popen, timeout_s: float) -> str:
     t.start()
     t.join(timeout_s)
     if not box:
-        raise RuntimeError(f"bench floor: {proc.args[3]} not ready within {timeout_s:g} s (exit {proc.poll()})")
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        raise RuntimeError(f"bench floor: {proc.args[3]} not ready within {timeout_s:g} s (exit {proc.poll()}): "
+                           f"{_stderr_tail(proc)}")
     return box[0]
 
 
 def floor_chain(seconds: float = 10.0, *, rate_hz: float = 120.0) -> dict:
     """Run the three-process chain for ``seconds``; p50/p99 (ms) and samples of mocap
-    publish -> MAVLink setpoint parsed, the first second left out (links warming up)."""
+    publish -> MAVLink setpoint parsed, the first second left out (links warming up).
+    RuntimeError when a role fails or fewer than 90 % of those frames came through."""
+    import numpy as np
+
     tmp = pathlib.Path(tempfile.mkdtemp(prefix="tandem-floor-"))
     endpoint = f"unixsock-stream/{tmp / 'floor.sock'}"
-    deadline_ns = time.monotonic_ns() + int((seconds + 8.0) * 1e9)
+    # Only a backstop: the parent ends the relay and the receiver (stdin closed) once
+    # the publisher is done; this bounds them if the parent itself dies.
+    deadline_ns = time.monotonic_ns() + int((seconds + 60.0) * 1e9)
     py = [sys.executable, "-m", "gcs.processes.bench_floor"]
     procs: list[subprocess.Popen] = []
 
     def spawn(*args: str) -> subprocess.Popen:
-        p = subprocess.Popen([*py, *args], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
+        p = subprocess.Popen([*py, *args], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True)
         procs.append(p)
         return p
@@ -194,6 +218,9 @@ def floor_chain(seconds: float = 10.0, *, rate_hz: float = 120.0) -> dict:
             assert p.stdin is not None
             p.stdin.close()
             p.wait(timeout=10.0)
+        for p in (pub, relay, rx):
+            if p.returncode != 0:
+                raise RuntimeError(f"bench floor: {p.args[3]} exited {p.returncode}: {_stderr_tail(p)}")
         sent = dict(json.loads((tmp / "pub.json").read_text()))
         got = json.loads((tmp / "rx.json").read_text())
     finally:
@@ -201,12 +228,16 @@ def floor_chain(seconds: float = 10.0, *, rate_hz: float = 120.0) -> dict:
             if p.poll() is None:
                 p.kill()
             p.wait()
-            for f in (p.stdin, p.stdout):
+            for f in (p.stdin, p.stdout, p.stderr):
                 if f is not None and not f.closed:
                     f.close()
+        shutil.rmtree(tmp, ignore_errors=True)
     skip = int(rate_hz)  # the first second
     lat = [(t - sent[seq]) / 1e6 for seq, t in got if seq in sent and seq >= skip]
-    a = np.asarray(lat) if lat else np.asarray([np.nan])
+    expected = sum(1 for seq in sent if seq >= skip)
+    if len(lat) < _MIN_SHARE * expected:
+        raise RuntimeError(f"bench floor: {len(lat)} of {expected} frames came through")
+    a = np.asarray(lat)
     return {"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)), "samples": len(lat)}
 
 

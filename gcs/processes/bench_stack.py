@@ -4,11 +4,11 @@
   process receiving the MAVLink setpoint computed from it, and to the UGV process
   receiving its DriveCmd — joined from the processes' traces (``gcs.adapters.trace``) on one
   host clock.
-- ``mocap_to_setpoint_ms.floor``: the same figure for the stack's hops with nothing in
-  them (:mod:`gcs.processes.bench_floor`), run right before each traced run, and
-  ``over_floor_p50`` / ``over_floor_p99``: the stack's percentile over the floor's. This
-  shared VM's floor moves by 2x from one minute to the next; the ratio is what a change
-  of ours moves.
+- ``mocap_to_setpoint_ms.floor``: the UAV path's hops with nothing in them
+  (:mod:`gcs.processes.bench_floor`), run right before each traced run, and
+  ``over_floor_p50`` / ``over_floor_p99``: the first UAV's percentile
+  (``by_vehicle``) over the floor's. This shared VM's floor moves by 2x from one
+  minute to the next; the ratio is what a change of ours moves.
 - ``stack_cpu_percent``: CPU time of every process of the run (launcher included) per
   second of real time, from /proc, without and with the viewer.
 """
@@ -214,7 +214,10 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
         pass
     a = np.asarray(lat_all) if lat_all else np.asarray([np.nan])
     p50, p99 = float(np.percentile(a, 50)), float(np.percentile(a, 99))
-    floor = {k: statistics.median(f[k] for f in floors) for k in ("p50", "p99", "samples")}
+    floor = {"p50": statistics.median(f["p50"] for f in floors), "p99": statistics.median(f["p99"] for f in floors),
+             "samples": sum(f["samples"] for f in floors)}
+    first = per_vehicle.get(uavs[0], []) if uavs else []
+    u50, u99 = (float(np.percentile(first, 50)), float(np.percentile(first, 99))) if first else (math.nan, math.nan)
     return {
         "mocap_to_setpoint_ms": {
             "p50": p50,
@@ -222,8 +225,8 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
             "samples": len(lat_all),
             # The hops alone, measured just before (bench_floor), and the stack over them.
             "floor": floor,
-            "over_floor_p50": _ratio(p50, floor["p50"]),
-            "over_floor_p99": _ratio(p99, floor["p99"]),
+            "over_floor_p50": _ratio(u50, floor["p50"]),
+            "over_floor_p99": _ratio(u99, floor["p99"]),
             "by_vehicle": {k: {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)), "samples": len(v)}
                            for k, v in per_vehicle.items() if v},
             # The first UAV's path cut at the GCS's trace points (stages_ms).

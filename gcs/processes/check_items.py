@@ -104,6 +104,23 @@ def check_mocap(p: Probe) -> list[Item]:
     return items
 
 
+def ugv_polls_verdict(polls: list[tuple[bool, bool]]) -> tuple[bool, str]:
+    """Judge the UGV link's (alive, state fresh) polls from the first poll that was both:
+    a link still coming up when the window opened (its token or first state not in
+    yet, seen under load) is not a flapping one. From there it must be alive and fresh
+    at the end and fresh in 90 % of the polls; a link never both fails."""
+    start = next((i for i, (a, f) in enumerate(polls) if a and f), len(polls))
+    judged = polls[start:] or polls
+    n = len(judged)
+    alive = sum(a for a, _ in judged)
+    fresh = sum(f for _, f in judged)
+    ok = start < len(polls) and judged[-1] == (True, True) and fresh >= 0.9 * n
+    seen = f"alive {alive}/{n}, state fresh {fresh}/{n} polls"
+    if 0 < start < len(polls):
+        seen += f" (after {start} while it came up)"
+    return ok, seen
+
+
 def check_ugv(p: Probe) -> list[Item]:
     from gcs.adapters.schemas import UgvState
 
@@ -125,12 +142,9 @@ def check_ugv(p: Probe) -> list[Item]:
             return [Item(name, not st.armed, detail + "; GCS failsafe not checked (an ArduPilot Rover's only)")]
         parts, problems = _rover_failsafe(p.params.get(name, {}), cfg.mavlink.gcs_sysid)
         return [Item(name, not st.armed and not problems, "; ".join([detail, *parts, *problems]))]
-    n = len(p.ugv_polls)
-    alive = sum(a for a, _ in p.ugv_polls)
-    fresh = sum(f for _, f in p.ugv_polls)
     # Alive and fresh at the end of the window, and for most of it (a flapping link fails).
-    ok = n > 0 and p.ugv_polls[-1] == (True, True) and fresh >= 0.9 * n
-    seen = f"{cfg.ugv.link} link: alive {alive}/{n}, state fresh {fresh}/{n} polls"
+    ok, polls_seen = ugv_polls_verdict(p.ugv_polls)
+    seen = f"{cfg.ugv.link} link: {polls_seen}"
     if cfg.ugv.link != "zenoh":
         return [Item(name, ok, seen)]
     got, bad = p.ugv_state.decoded(UgvState)

@@ -20,7 +20,7 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 
-from gcs.adapters.bus import Bus, zenoh_settings
+from gcs.adapters.bus import Bus, Wake, zenoh_settings
 from gcs.config import Config
 from gcs.adapters.links.mavlink import MavlinkLink
 from gcs.core.mission import Phase
@@ -46,9 +46,9 @@ from gcs.adapters.links.mavlink.signing import signing_key_from_config
 log = logging.getLogger("tandem.gcs")
 
 # A frame missing a body (occluded, dropped) is used this long after its first body.
-# A frame's bodies leave the mocap together (bus.FramePublisher); in traced tandem
-# runs the last arrived after the first p50 50 us, p99 0.65 ms, p99.9 1.1-1.3 ms, max
-# 2 ms (two runs, 3555 and 3576 frames). Waiting longer delays every occluded frame
+# A frame's bodies leave the mocap together (bus.FramePublisher); in two traced tandem
+# runs (3555 and 3576 complete frames) the last arrived after the first p50 47-53 us,
+# p90 200 us, p99 0.65 ms, p99.9 1.1-1.3 ms, max 2 ms. Waiting longer delays every occluded frame
 # (the simulated mocap drops 1 % of bodies: 2 % of frames, which set the p99 of
 # mocap_to_setpoint_ms at 2 ms plus a frame's latency); a body later than this is not
 # lost, it starts a cycle of its own at once (FrameGate.due).
@@ -101,6 +101,7 @@ class FrameGate:
         self._seen: set[str] = set()
         self._first_ns = 0
         self._last_ns = 0
+        self._taken_seq: int | None = None  # the frame the last take() cycled
         self._last_cycle_ns = time.monotonic_ns()
         self.partial_frames = 0
 
@@ -118,6 +119,10 @@ class FrameGate:
         if self._seq is not None and self._seen:
             if self._seen >= self.bodies:
                 return self._last_ns
+            if self._seq == self._taken_seq:
+                # A body of a frame already cycled without it (later than the partial
+                # wait): at once, triggered by its own arrival, not counted again.
+                return self._last_ns
             if now_ns - self._first_ns >= self.partial_wait_ns:
                 self.partial_frames += 1
                 return self._first_ns + self.partial_wait_ns
@@ -133,6 +138,8 @@ class FrameGate:
     def take(self, now_ns: int) -> list[MocapPose]:
         out, self._buf = self._buf, []
         self.arrivals, self._arrivals = self._arrivals, []
+        if self._seen:
+            self._taken_seq = self._seq
         self._seen = set()
         self._last_cycle_ns = now_ns
         return out
@@ -198,7 +205,7 @@ class Gcs:
                 k = bus.keys
                 ugv = cfg.ugv.name
                 bodies = [ugv, *(f.name for f in cfg.team.followers)]
-                wake = threading.Event()
+                wake = Wake()
                 if cfg.rates.gcs_trigger == "mocap":
                     poses = {b: bus.subscribe_notify(k.mocap_pose(b), MocapPose, wake, depth=16) for b in bodies}
                 else:
@@ -247,8 +254,7 @@ class Gcs:
                                 break
                             if _pump_one(run_logs):
                                 continue  # run.mcap is written here, while no frame is due
-                            wake.wait(gate.timeout_s(now_ns))
-                            wake.clear()
+                            wake.wait(gate.timeout_s(now_ns))  # consumes the wake (no clear)
                         samples = gate.take(now_ns)
                         arrival = {id(p): a for p, a in zip(samples, gate.arrivals)}
                     else:

@@ -51,5 +51,13 @@ def test_a_body_later_than_the_partial_wait_runs_a_cycle_of_its_own_at_once():
     assert g.due(11 * MS) == 11 * MS
     assert [p.body for p in g.take(11 * MS)] == ["ugv1"]
     g.offer(pose("uav1", 3), 11 * MS + 300_000)  # the same frame's late body
-    assert g.due(11 * MS + 300_000) is not None
-    assert [p.body for p in g.take(11 * MS + 300_000)] == ["uav1"]
+    # Due at once, triggered by its own arrival (the wake-up latency is measured from
+    # it), and the frame is not counted partial twice.
+    assert g.due(11 * MS + 320_000) == 11 * MS + 300_000
+    assert g.partial_frames == 1
+    assert [p.body for p in g.take(11 * MS + 320_000)] == ["uav1"]
+    # The next frame is gated as usual again.
+    g.offer(pose("ugv1", 4), 18 * MS)
+    assert g.due(18 * MS + 10_000) is None
+    g.offer(pose("uav1", 4), 18 * MS + 40_000)
+    assert g.due(18 * MS + 50_000) == 18 * MS + 40_000
