@@ -4,7 +4,7 @@ Rules it keeps (ARCHITECTURE.md, and zenoh-python's own advice):
 
 - Every sample goes through a handler and is taken with ``try_recv`` from the owner's
   loop; nothing calls Zenoh from a callback. The notifying subscriptions' callback
-  (:class:`_NotifyingQueue`: stamp, append, set a :class:`Wake`) runs on zenoh's network
+  (:class:`_NotifyingQueue`: stamp, append, set an event) runs on zenoh's network
   thread itself; every other subscription is a ``RingChannel``.
 - Command topics publish with ``Priority.REAL_TIME``, ``express=True`` and
   ``CongestionControl.DROP``; their receivers keep only the newest sample
@@ -94,39 +94,12 @@ class ZenohSettings:
         return zenoh_security.security_options(self.cfg, role=self.role, user=user, password=password)
 
 
-class Wake:
-    """The wake-up of one waiting loop, set from Zenoh callbacks: a bare lock held while
-    nothing is pending, released by :meth:`set`. Not a ``threading.Event``: its set()
-    and wait() are pure-Python ``Condition`` code that runs cold on zenoh's thread and
-    on the woken loop at every mocap frame; a cross-thread handoff after 8 ms idle
-    measured p50 13-22 us with this lock against 35 us with an Event (issue 12).
-    Sets coalesce; :meth:`wait` consumes them (no clear())."""
-
-    def __init__(self) -> None:
-        self._lock = threading.Lock()
-        self._lock.acquire()
-
-    def set(self) -> None:
-        if self._lock.locked():
-            try:
-                self._lock.release()
-            except RuntimeError:  # another callback released it first: already set
-                pass
-
-    def is_set(self) -> bool:
-        return not self._lock.locked()
-
-    def wait(self, timeout: float) -> bool:
-        """Until set or ``timeout`` s; True when it was set (and is now consumed)."""
-        return self._lock.acquire(timeout=max(0.0, timeout))
-
-
 class _NotifyingQueue:
     """A bounded queue filled by a Zenoh callback that only stamps, appends and wakes
     (it calls nothing of Zenoh), so a loop can wake the moment a sample arrives
     instead of at its next tick. Keeps the arrival time of the newest sample."""
 
-    def __init__(self, depth: int, wake: Wake | threading.Event | None) -> None:
+    def __init__(self, depth: int, wake: threading.Event | None) -> None:
         self._q: deque = deque(maxlen=depth)
         self._wake = wake
         self.last_arrival_ns = 0
@@ -332,16 +305,15 @@ class Bus:
         self._entities.append(sub)
         return Subscription(key=key, schema=schema, _sub=sub)
 
-    def subscribe_notify(self, key: str, schema: type[M], wake: Wake | threading.Event | None, *,
+    def subscribe_notify(self, key: str, schema: type[M], wake: threading.Event | None, *,
                          depth: int = 16) -> Subscription[M]:
         """Like :meth:`subscribe`, each sample stamped with its arrival on our clock
-        (``last_arrival_ns``), and ``wake`` (a :class:`Wake`; None: stamping only) set
-        when one arrives."""
+        (``last_arrival_ns``), and ``wake`` set when one arrives (None: stamping only)."""
         queue = _NotifyingQueue(depth, wake)
         # indirect=False: called on zenoh's network thread itself, not handed to a Python
         # thread of zenoh-python's first (one thread wake less per sample: traced tandem
         # runs' mocap -> setpoint p50 -6 %, p99 -9 %). Safe because the callback only
-        # stamps, appends and sets the wake; it never calls zenoh or blocks.
+        # stamps, appends and sets the event; it never calls zenoh or blocks.
         sub = self.session.declare_subscriber(key, zenoh.handlers.Callback(queue, indirect=False))
         self._entities.append(sub)
         return Subscription(key=key, schema=schema, _sub=queue)

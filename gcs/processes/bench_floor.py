@@ -4,7 +4,7 @@ Three processes, as the UAV's path in ``tandem run``: a publisher puts a
 :class:`~gcs.adapters.schemas.MocapPose` (msgspec, as the mocap does) at the mocap rate
 on Zenoh over a unixsock-stream endpoint (tandem run's direct endpoint; DATA_HIGH,
 express, as the last body of the mocap's frame); a relay takes it in a Zenoh callback on zenoh's own
-thread (``indirect=False``, as the GCS), wakes its main thread (:class:`~gcs.adapters.bus.Wake`, as the GCS), decodes it
+thread (``indirect=False``, as the GCS), wakes its main thread with an Event (as the GCS), decodes it
 and sends a SET_ATTITUDE_TARGET with pymavlink over UDP; a receiver parses it with
 pymavlink and stamps it. The relay runs with the GCS's GIL switch interval. No controller, no simulated vehicle, no other traffic: what
 this machine's scheduler, Zenoh and loopback cost the path before the GCS computes
@@ -95,7 +95,6 @@ def _relay(endpoint: str, rx_port: int, deadline_ns: int) -> None:
     from pymavlink.dialects.v20 import common as mavlink2
 
     from gcs.adapters import schemas
-    from gcs.adapters.bus import Wake
     from gcs.adapters.schemas import MocapPose
 
     sys.setswitchinterval(_SWITCH_INTERVAL_S)
@@ -109,7 +108,7 @@ def _relay(endpoint: str, rx_port: int, deadline_ns: int) -> None:
 
     mav = mavlink2.MAVLink(_Udp(), srcSystem=255, srcComponent=190)
     queue: list = []
-    wake = Wake()
+    wake = threading.Event()
 
     def on_sample(sample) -> None:  # zenoh's thread: append and wake only, as the GCS
         queue.append(sample.payload.to_bytes())
@@ -122,6 +121,7 @@ def _relay(endpoint: str, rx_port: int, deadline_ns: int) -> None:
             print(_READY, flush=True)
             while time.monotonic_ns() < deadline_ns and not done.is_set():
                 wake.wait(0.05)
+                wake.clear()
                 while queue:
                     p = schemas.decode(queue.pop(0), MocapPose)
                     mav.send(mavlink2.MAVLink_set_attitude_target_message(

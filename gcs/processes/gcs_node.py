@@ -20,7 +20,7 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 
-from gcs.adapters.bus import Bus, Wake, zenoh_settings
+from gcs.adapters.bus import Bus, zenoh_settings
 from gcs.config import Config
 from gcs.adapters.links.mavlink import MavlinkLink
 from gcs.core.mission import Phase
@@ -205,7 +205,7 @@ class Gcs:
                 k = bus.keys
                 ugv = cfg.ugv.name
                 bodies = [ugv, *(f.name for f in cfg.team.followers)]
-                wake = Wake()
+                wake = threading.Event()
                 if cfg.rates.gcs_trigger == "mocap":
                     poses = {b: bus.subscribe_notify(k.mocap_pose(b), MocapPose, wake, depth=16) for b in bodies}
                 else:
@@ -254,7 +254,8 @@ class Gcs:
                                 break
                             if _pump_one(run_logs):
                                 continue  # run.mcap is written here, while no frame is due
-                            wake.wait(gate.timeout_s(now_ns))  # consumes the wake (no clear)
+                            wake.wait(gate.timeout_s(now_ns))
+                            wake.clear()
                         samples = gate.take(now_ns)
                         arrival = {id(p): a for p, a in zip(samples, gate.arrivals)}
                     else:
