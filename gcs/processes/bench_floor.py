@@ -190,9 +190,12 @@ def _ready_line(proc: subprocess.Popen, timeout_s: float) -> str:
 def floor_chain(seconds: float = 10.0, *, rate_hz: float = 120.0) -> dict:
     """Run the three-process chain for ``seconds``; p50/p99 (ms) and samples of mocap
     publish -> MAVLink setpoint parsed, the first second left out (links warming up).
-    RuntimeError when a role fails or fewer than 90 % of those frames came through."""
+    RuntimeError when a role fails or times out, or fewer than 90 % of those frames
+    came through."""
     import numpy as np
 
+    if seconds <= 1.0:
+        raise ValueError(f"bench floor: seconds must be over 1 (the first second is left out), got {seconds:g}")
     tmp = pathlib.Path(tempfile.mkdtemp(prefix="tandem-floor-"))
     endpoint = f"unixsock-stream/{tmp / 'floor.sock'}"
     # Only a backstop: the parent ends the relay and the receiver (stdin closed) once
@@ -213,11 +216,14 @@ def floor_chain(seconds: float = 10.0, *, rate_hz: float = 120.0) -> dict:
         relay = spawn("relay", endpoint, str(port), str(deadline_ns))
         _ready_line(relay, 20.0)
         pub = spawn("pub", endpoint, str(tmp / "pub.json"), str(seconds), str(rate_hz))
-        pub.wait(timeout=seconds + 20.0)
-        for p in (relay, rx):  # the relay first: the receiver still takes its last sends
-            assert p.stdin is not None
-            p.stdin.close()
-            p.wait(timeout=10.0)
+        try:
+            pub.wait(timeout=seconds + 20.0)
+            for p in (relay, rx):  # the relay first: the receiver still takes its last sends
+                assert p.stdin is not None
+                p.stdin.close()
+                p.wait(timeout=10.0)
+        except subprocess.TimeoutExpired as exc:
+            raise RuntimeError(f"bench floor: {exc.cmd[3]} did not finish within {exc.timeout:g} s") from None
         for p in (pub, relay, rx):
             if p.returncode != 0:
                 raise RuntimeError(f"bench floor: {p.args[3]} exited {p.returncode}: {_stderr_tail(p)}")

@@ -20,6 +20,7 @@ import math
 import os
 import pathlib
 import statistics
+import sys
 import tempfile
 import threading
 import time
@@ -190,7 +191,11 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
     floors: list[dict] = []
     uavs = [f.name for f in cfg.team.followers]
     for _ in range(runs):
-        floors.append(floor_chain(10.0 if quick else 20.0, rate_hz=cfg.mocap.rate_hz))
+        try:
+            floors.append(floor_chain(10.0 if quick else 20.0, rate_hz=cfg.mocap.rate_hz))
+        except RuntimeError as exc:  # a broken floor loses its own figure, not the bench's
+            print(f"tandem bench: {exc}", file=sys.stderr, flush=True)
+            floors.append({"p50": math.nan, "p99": math.nan, "samples": 0})
         cpu, trace, run = run_traced(cfg, viewer=False)
         cpu_nv.append(cpu)
         loop_nv.append(_gcs_loop(run))

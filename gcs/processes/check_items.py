@@ -108,13 +108,15 @@ def ugv_polls_verdict(polls: list[tuple[bool, bool]]) -> tuple[bool, str]:
     """Judge the UGV link's (alive, state fresh) polls from the first poll that was both:
     a link still coming up when the window opened (its token or first state not in
     yet, seen under load) is not a flapping one. From there it must be alive and fresh
-    at the end and fresh in 90 % of the polls; a link never both fails."""
+    at the end and fresh in 90 % of the polls, and those polls must be at least half
+    of the window's (a link up only for its last moments proves nothing); a link never
+    both fails."""
     start = next((i for i, (a, f) in enumerate(polls) if a and f), len(polls))
     judged = polls[start:] or polls
     n = len(judged)
     alive = sum(a for a, _ in judged)
     fresh = sum(f for _, f in judged)
-    ok = start < len(polls) and judged[-1] == (True, True) and fresh >= 0.9 * n
+    ok = start < len(polls) and 2 * n >= len(polls) and judged[-1] == (True, True) and fresh >= 0.9 * n
     seen = f"alive {alive}/{n}, state fresh {fresh}/{n} polls"
     if 0 < start < len(polls):
         seen += f" (after {start} while it came up)"

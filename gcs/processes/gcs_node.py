@@ -48,10 +48,10 @@ log = logging.getLogger("tandem.gcs")
 # A frame missing a body (occluded, dropped) is used this long after its first body.
 # A frame's bodies leave the mocap together (bus.FramePublisher); in two traced tandem
 # runs (3555 and 3576 complete frames) the last arrived after the first p50 47-53 us,
-# p90 200 us, p99 0.65 ms, p99.9 1.1-1.3 ms, max 2 ms. Waiting longer delays every occluded frame
-# (the simulated mocap drops 1 % of bodies: 2 % of frames, which set the p99 of
-# mocap_to_setpoint_ms at 2 ms plus a frame's latency); a body later than this is not
-# lost, it starts a cycle of its own at once (FrameGate.due).
+# p90 200 us, p99 0.65 ms, p99.9 1.1-1.3 ms, max 2 ms. Waiting longer delays every
+# occluded frame (the simulated mocap drops 1 % of bodies: 2 % of frames; with a 2 ms
+# wait they set the p99 of mocap_to_setpoint_ms); a body later than this is not lost,
+# it starts a cycle of its own at once (FrameGate.due).
 _PARTIAL_FRAME_WAIT_NS = 1_000_000
 # After done/aborted the loop runs this much longer so the last disarm acks arrive.
 _LINGER_S = 0.5
@@ -85,8 +85,10 @@ class FrameGate:
     arrived; ``partial_wait_ns`` after that frame's first body when one is missing
     (occluded); at the watchdog, ``watchdog_ns`` after the last cycle, when frames stop.
 
-    ``due()`` returns the trigger time (the frame's completing arrival, or the deadline)
-    that the cycle's wake-up latency is measured from.
+    A body of a frame already cycled without it (it came after the partial wait) runs
+    a cycle at once. ``due()`` returns the trigger time that the cycle's wake-up
+    latency is measured from: the frame's completing arrival, that late body's arrival,
+    or the deadline.
     """
 
     def __init__(self, bodies, *, partial_wait_ns: int, watchdog_ns: int) -> None:
@@ -108,9 +110,17 @@ class FrameGate:
     def offer(self, pose: MocapPose, arrival_ns: int) -> None:
         self._buf.append(pose)
         self._arrivals.append(arrival_ns)
-        # A newer frame starts a new gate; a big step back is the mocap system restarting.
-        if self._seq is None or pose.seq > self._seq or pose.seq < self._seq - 1000:
+        # A newer frame starts a new gate; so does any step back: the mocap restarting
+        # (tandem mocap-bridge numbers frames from 1 again after each reconnect; with a
+        # big-step rule, a restart within 1000 frames of the last start left every frame
+        # ungated, cycled only by the watchdog, until the count caught up). A frame's
+        # poses arrive in order (one publisher queue), so an older frame's body does not
+        # come after a newer frame's.
+        if self._seq is None or pose.seq > self._seq:
             self._seq, self._seen, self._first_ns = pose.seq, set(), arrival_ns
+        elif pose.seq < self._seq:
+            self._seq, self._seen, self._first_ns = pose.seq, set(), arrival_ns
+            self._taken_seq = None  # the old count's frames are not this count's
         if pose.seq == self._seq:
             self._seen.add(pose.body)
             self._last_ns = arrival_ns

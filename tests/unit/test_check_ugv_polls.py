@@ -17,6 +17,12 @@ def test_a_link_flapping_after_it_came_up_fails():
     assert not ugv_polls_verdict(polls)[0]  # fresh 25 of 30 < 90 %
 
 
+def test_a_link_up_only_for_the_end_of_the_window_fails():
+    assert not ugv_polls_verdict([DOWN] * 38 + [UP])[0]
+    assert not ugv_polls_verdict([DOWN] * 20 + [UP] * 19)[0]
+    assert ugv_polls_verdict([DOWN] * 19 + [UP] * 20)[0]  # up for half the window
+
+
 def test_a_link_down_at_the_end_or_never_up_fails():
     assert not ugv_polls_verdict([UP] * 30 + [DOWN])[0]
     ok, seen = ugv_polls_verdict([DOWN] * 20)

@@ -61,3 +61,22 @@ def test_a_body_later_than_the_partial_wait_runs_a_cycle_of_its_own_at_once():
     assert g.due(18 * MS + 10_000) is None
     g.offer(pose("uav1", 4), 18 * MS + 40_000)
     assert g.due(18 * MS + 50_000) == 18 * MS + 40_000
+
+
+def test_a_mocap_restart_numbering_from_1_again_is_gated_at_once():
+    # tandem mocap-bridge numbers frames from 1 after each reconnect; a restart a few
+    # hundred frames in must not leave the new frames ungated (watchdog-only cycles).
+    g = FrameGate({"ugv1", "uav1"}, partial_wait_ns=1 * MS, watchdog_ns=15 * MS)
+    g.take(0)
+    for seq, t in ((400, 10 * MS), (401, 18 * MS)):
+        g.offer(pose("ugv1", seq), t)
+        g.offer(pose("uav1", seq), t + 40_000)
+        assert g.due(t + 50_000) == t + 40_000
+        g.take(t + 50_000)
+    g.offer(pose("ugv1", 1), 26 * MS)  # the bridge came back (within the watchdog)
+    assert g.due(26 * MS + 10_000) is None  # waits for the frame's other body
+    g.offer(pose("uav1", 1), 26 * MS + 30_000)
+    assert g.due(26 * MS + 40_000) == 26 * MS + 30_000
+    g.take(26 * MS + 40_000)
+    g.offer(pose("ugv1", 2), 34 * MS)
+    assert g.due(34 * MS + 10_000) is None
