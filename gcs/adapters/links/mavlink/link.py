@@ -385,13 +385,19 @@ class MavlinkLink(VehicleActions, VisionForwarding):
     def refusal(self) -> str | None:
         """Why the GCS must not fly what answers on this link (one line), or None: only
         another sysid answers, two vehicles answer with the configured sysid, or the
-        heartbeat names the other flavour than ``flavour`` forces."""
+        heartbeat names the other flavour than ``flavour`` forces. As the reader thread
+        judged it on its last pass (at most SELECT_S ago): the value :meth:`status` and
+        :meth:`uav_status` go by, so a refusal seen here is never a connected link there
+        (a live value ran ahead of them for a moment, and a loaded CI run caught it)."""
+        return self._refusal
+
+    def _current_refusal(self) -> str | None:
         connected = self._hb_ns != 0 and time.monotonic_ns() - self._hb_ns < self.heartbeat_timeout_s * 1e9
         return (self._flavour_conflict or self._peer.refusal
                 or self._guard.refusal(connected=connected, url=self.url, name=self.name))
 
     def _check_refusal(self) -> None:
-        reason = self.refusal
+        reason = self._current_refusal()
         if reason is not None and not self._refusal_said:
             self._refusal_said = True
             log.error("link %s: %s", self.name, reason)
