@@ -19,6 +19,7 @@ import bisect
 import math
 import os
 import pathlib
+import shutil
 import statistics
 import sys
 import tempfile
@@ -152,7 +153,9 @@ def stages_ms(trace: dict[str, list[list]], *, uav: str) -> dict[str, list[float
 def run_traced(cfg: Config, *, viewer: bool, duration_s: float | None = None,
                mcap: bool = True) -> tuple[float, dict, pathlib.Path]:
     """One ``tandem run`` with tracing; returns (stack CPU %, trace, run folder).
-    ``mcap=False`` runs it with ``TANDEM_MCAP=0`` (no run.mcap: the recording's cost)."""
+    ``mcap=False`` runs it with ``TANDEM_MCAP=0`` (no run.mcap: the recording's cost).
+    The run folder is in a temp folder of its own: :func:`discard` it when read (a
+    failed run's is kept, named in the error)."""
     tmp = pathlib.Path(tempfile.mkdtemp(prefix="tandem-bench-"))
     trace_dir = tmp / "trace"
     sampler = CpuSampler()
@@ -165,9 +168,12 @@ def run_traced(cfg: Config, *, viewer: bool, duration_s: float | None = None,
         sampler.pids.update(stack.pids())
         sampler.start()
 
+    cpu = float("nan")
     try:
         rc = run_stack(cfg, out_dir=tmp / "run", duration_s=duration_s, viewer=viewer, on_started=started, announce=False)
     finally:
+        if sampler._t0:  # also when the run raised: no sampler thread left behind
+            cpu = sampler.stop()
         if old is None:
             os.environ.pop(TRACE_ENV, None)
         else:
@@ -176,10 +182,15 @@ def run_traced(cfg: Config, *, viewer: bool, duration_s: float | None = None,
             os.environ.pop("TANDEM_MCAP", None)
         else:
             os.environ["TANDEM_MCAP"] = old_mcap
-    cpu = sampler.stop() if sampler._t0 else float("nan")
     if rc != 0:
         raise RuntimeError(f"tandem run exited {rc}; see {tmp / 'run' / 'logs'}")
     return cpu, load_trace(trace_dir), tmp / "run"
+
+
+def discard(run: pathlib.Path) -> None:
+    """Remove a :func:`run_traced` run's temp folder (its run folder and trace): a
+    bench makes four of a few MB each, and nothing else removes them."""
+    shutil.rmtree(run.parent, ignore_errors=True)
 
 
 def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
@@ -199,6 +210,7 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
         cpu, trace, run = run_traced(cfg, viewer=False)
         cpu_nv.append(cpu)
         loop_nv.append(_gcs_loop(run))
+        discard(run)
         lat = latencies_ms(trace, ugv=cfg.ugv.name, uavs=uavs)
         for k, v in lat.items():
             per_vehicle.setdefault(k, []).extend(v)
@@ -209,12 +221,14 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
         # The same run without run.mcap, interleaved so both see the same machine load.
         _, _, run = run_traced(cfg, viewer=False, mcap=False)
         loop_off.append(_gcs_loop(run))
+        discard(run)
     try:
         import gcs.adapters.viewer  # noqa: F401
 
         cpu, _, run = run_traced(cfg, viewer=True)
         cpu_v.append(cpu)
         loop_v.append(_gcs_loop(run))
+        discard(run)
     except ImportError:
         pass
     a = np.asarray(lat_all) if lat_all else np.asarray([np.nan])
