@@ -192,9 +192,6 @@ class FramePublisher(Generic[M]):
         for i, (body, msg) in enumerate(poses):
             (self._express if i == last else self._batched)[body].put(msg)
 
-    def sent(self, body: str) -> int:
-        return self._batched[body].sent + self._express[body].sent
-
 
 class AliveWatch:
     """Liveliness of the nodes under a key expression (``tandem/<dep>/alive/*``)."""

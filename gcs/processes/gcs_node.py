@@ -116,11 +116,10 @@ class FrameGate:
         # ungated, cycled only by the watchdog, until the count caught up). A frame's
         # poses arrive in order (one publisher queue), so an older frame's body does not
         # come after a newer frame's.
-        if self._seq is None or pose.seq > self._seq:
+        if self._seq is None or pose.seq != self._seq:
+            if self._seq is not None and pose.seq < self._seq:
+                self._taken_seq = None  # the old count's frames are not this count's
             self._seq, self._seen, self._first_ns = pose.seq, set(), arrival_ns
-        elif pose.seq < self._seq:
-            self._seq, self._seen, self._first_ns = pose.seq, set(), arrival_ns
-            self._taken_seq = None  # the old count's frames are not this count's
         if pose.seq == self._seq:
             self._seen.add(pose.body)
             self._last_ns = arrival_ns
