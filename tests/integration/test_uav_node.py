@@ -580,8 +580,10 @@ def test_vision_loss_in_position_flight_descends_and_disarms(write_config, spawn
         # The setpoint stream never took it back: while armed, every heartbeat since the
         # failsafe began shows AUTO.LAND, none OFFBOARD. The disarm ends the failsafe (as
         # in PX4; commander.py) and shows the user's mode again, and the stream, still
-        # running for 1 s more, neither re-arms it nor changes that.
-        time.sleep(1.0)
+        # running 1.5 s more, neither re-arms it nor changes that. (1.5 s: heartbeats come
+        # at 1 Hz, so a 1.0 s wait after the first disarmed one raced the second; a loaded
+        # CI run saw only one.)
+        time.sleep(1.5)
         beats = [(bool(m.base_mode & ml.MAV_MODE_FLAG_SAFETY_ARMED), custom(m)) for m in c.since("HEARTBEAT", t_failsafe)]
         armed = [mode for is_armed, mode in beats if is_armed]
         disarmed = [mode for is_armed, mode in beats if not is_armed]
