@@ -29,6 +29,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from helpers import wait_until
 
 CHROMIUM = "/usr/bin/chromium"
 # What works on this kind of machine (closed network, root, no GPU): see the env notes.
@@ -452,6 +453,20 @@ def charts_drawn(page: Any, expected: dict[str, dict[str, tuple[int, int, int]]]
     return None
 
 
+def wait_charts_drawn(page: Any, expected: dict[str, dict[str, tuple[int, int, int]]], timeout_s: float, what: str, *,
+                      min_rows: int, min_pixels: int) -> None:  # fmt: skip
+    """Poll :func:`charts_drawn` until it is None; on time-out the test fails with the
+    last thing it found missing (rows, x scale or pixels: three different faults)."""
+    last: list[str | None] = [None]
+
+    def drawn() -> bool:
+        last[0] = charts_drawn(page, expected, min_rows=min_rows, min_pixels=min_pixels)
+        return last[0] is None
+
+    if not wait_until(drawn, timeout_s):
+        raise AssertionError(f"timed out after {timeout_s:g} s waiting for {what}; last seen: {last[0]}")
+
+
 # --- a real `tandem run` ---------------------------------------------------------
 
 
@@ -572,6 +587,7 @@ def tools() -> types.SimpleNamespace:
         chart_state=chart_state,
         chart_line_pixels=chart_line_pixels,
         charts_drawn=charts_drawn,
+        wait_charts_drawn=wait_charts_drawn,
         free_tcp_port=free_tcp_port,
         TandemRun=TandemRun,
         page_phase=page_phase,

@@ -44,8 +44,8 @@ def test_charts_draw_on_a_page_opened_before_any_data(page, tools):
         state = tools.chart_state(page)
         assert all(c["finite_rows"] == 0 for c in state.values()), state
         feeder.phase = "cooperative"
-        wait_until(lambda: tools.charts_drawn(page, EXPECTED, min_rows=MIN_ROWS, min_pixels=MIN_PIXELS) is None,
-                   15.0, "lines in both charts of the page opened before any data")  # fmt: skip
+        tools.wait_charts_drawn(page, EXPECTED, 15.0, "lines in both charts of the page opened before any data",
+                                min_rows=MIN_ROWS, min_pixels=MIN_PIXELS)  # fmt: skip
         assert page.js_errors == []
     finally:
         if feeder is not None:
@@ -89,8 +89,8 @@ def test_real_run_charts_draw_for_pages_opened_at_start_and_mid_run(tmp_path, br
             assert "cooperative" not in opened_in, f"the first page opened too late: {opened_in}"
             wait_until(lambda: "cooperative" in tools.page_phase(first), 120, "the cooperative phase", period_s=0.25)
             mark("cooperative on the first page")
-            wait_until(lambda: tools.charts_drawn(first, EXPECTED, min_rows=MIN_ROWS, min_pixels=MIN_PIXELS) is None,
-                       15.0, "lines in both charts of the page opened at the start")  # fmt: skip
+            tools.wait_charts_drawn(first, EXPECTED, 15.0, "lines in both charts of the page opened at the start",
+                                    min_rows=MIN_ROWS, min_pixels=MIN_PIXELS)  # fmt: skip
             mark("lines on the first page")
             # It keeps receiving: the newest row moves on (the cooperative phase is on).
             t0 = tools.chart_state(first)["UGV"]["t_last"]
@@ -102,8 +102,13 @@ def test_real_run_charts_draw_for_pages_opened_at_start_and_mid_run(tmp_path, br
             second = browser.new_page()
             tools.open_viewer_page(second, url)
             mark(f"second page open ({opened_at} when it started loading)")
-            wait_until(lambda: tools.charts_drawn(second, EXPECTED, min_rows=MIN_ROWS, min_pixels=MIN_PIXELS) is None,
-                       15.0, "lines in both charts of the page opened mid-run")  # fmt: skip
+            # 30 s, not 15: each poll is a page.evaluate, which waits for the new page's
+            # main thread, busy drawing its first frames of the 3-D scene in software.
+            # Under two CPU burners one poll took 5.8 s; in a CI run (two workers) the
+            # page drew nothing for 15 s. The charts keep 30 s of history, so lines seen
+            # after the cooperative phase still come from the rows it sent.
+            tools.wait_charts_drawn(second, EXPECTED, 30.0, "lines in both charts of the page opened mid-run",
+                                    min_rows=MIN_ROWS, min_pixels=MIN_PIXELS)  # fmt: skip
             mark(f"lines on the second page, {tools.page_phase(second)}")
             # Mid-run: the run is still going.
             assert run.alive(), run.output()
