@@ -197,6 +197,10 @@ class UavNode:
         cpu_mark, wall_mark = cpu0, wall0
         t_end = None if duration_s is None else wall0 + duration_s
         fd = server.fileno()
+        # The clock started when the model was built; opening the socket and the Zenoh
+        # session since then took a few hundred ms, which is not a stall: resume at now,
+        # uncounted, so lag_resets counts only stalls of the running loop.
+        sim.skip_to(int((time.monotonic() - t0) / dt))
         while not stop.is_set():
             now = time.monotonic()
             if t_end is not None and now >= t_end:
