@@ -35,10 +35,11 @@ def test_run_completes_within_bounds_and_near_simulate(tmp_path, reaper):
     # suite on two workers a vehicle process starved for a moment by its neighbour
     # (the UAV's 0.25 s lag reset) gave y 23 mm once against 7 mm usually, so the
     # maxima get 20 mm and the RMS errors, which one moment does not move, keep 5 mm.
-    # A stall longer than that (the UAV process says so: lag_resets, a stall over
-    # 0.25 s skipped, not replayed) moves a maximum further (yaw 0.82 deg against
-    # 0.27 once, in a CI run): then the maxima answer to the paper's bounds above only,
-    # and the RMS errors still to the simulation.
+    # The yaw maximum gets 1 deg: 0.31 deg in quiet runs, 0.82 once in a loaded CI run
+    # (57 late attitude ticks), 0.27 in simulation; a frame or sign error is degrees.
+    # A stall over 0.25 s (the UAV process counts it: lag_resets, skipped, not
+    # replayed) moves a maximum further: then the maxima answer to the paper's bounds
+    # above only, and the RMS errors still to the simulation.
     stats = json.loads((out / "logs" / "uav1.log").read_text().split("uav uav1 stats ", 1)[1].splitlines()[0])
     stalled = stats["lag_resets"] > 0
     if stalled:
@@ -46,7 +47,7 @@ def test_run_completes_within_bounds_and_near_simulate(tmp_path, reaper):
     for group, key, floor in (("ugv", "lateral_max_m", 0.005), ("ugv", "longitudinal_max_m", 0.01),
                               ("ugv", "lateral_rms_m", 0.005), ("ugv", "longitudinal_rms_m", 0.005),
                               ("uav", "x_max_m", 0.02), ("uav", "y_max_m", 0.02), ("uav", "z_max_m", 0.01),
-                              ("uav", "xy_rms_m", 0.005), ("uav", "yaw_max_deg", 0.5)):
+                              ("uav", "xy_rms_m", 0.005), ("uav", "yaw_max_deg", 1.0)):
         if stalled and "_max_" in key:
             continue
         allowed = max(2.0 * sim[group][key], sim[group][key] + floor)
