@@ -5,8 +5,8 @@ Three processes, as the UAV's path in ``tandem run``: a publisher puts a
 on Zenoh over a unixsock-stream endpoint (tandem run's direct endpoint; DATA_HIGH,
 express, as the last body of the mocap's frame); a relay takes it in a Zenoh callback on zenoh's own
 thread (``indirect=False``, as the GCS), wakes its main thread with an Event (as the GCS), decodes it
-and sends a SET_ATTITUDE_TARGET with pymavlink over UDP; a receiver parses it with
-pymavlink and stamps it. The relay runs with the GCS's GIL switch interval. No controller, no simulated vehicle, no other traffic: what
+and sends a SET_ATTITUDE_TARGET with pymavlink over UDP; a receiver stamps each datagram
+as it reads it (before pymavlink parses it, as the simulated UAV stamps a setpoint). The relay runs with the GCS's GIL switch interval. No controller, no simulated vehicle, no other traffic: what
 this machine's scheduler, Zenoh and loopback cost the path before the GCS computes
 anything. It is the UAV's path (the UGV's has no MAVLink hop): ``tandem bench`` runs
 it right before each traced stack run, so both see the same machine, and reports the
@@ -189,7 +189,8 @@ def _ready_line(proc: subprocess.Popen, timeout_s: float) -> str:
 
 def floor_chain(seconds: float = 10.0, *, rate_hz: float = 120.0) -> dict:
     """Run the three-process chain for ``seconds``; p50/p99 (ms) and samples of mocap
-    publish -> MAVLink setpoint parsed, the first second left out (links warming up).
+    publish -> the setpoint's datagram read by the receiver, the first second left out
+    (links warming up).
     RuntimeError when a role fails or times out, or fewer than 90 % of those frames
     came through."""
     import numpy as np

@@ -84,7 +84,10 @@ class CpuSampler:
 
 
 def latencies_ms(trace: dict[str, list[list]], *, ugv: str, uavs: list[str]) -> dict[str, list[float]]:
-    """mocap publish -> vehicle receipt, per receiving vehicle, in ms."""
+    """mocap publish -> vehicle receipt, per receiving vehicle, in ms. Receipt is
+    arrival in the vehicle's process: the UGV's stamp is taken in Zenoh's callback, the
+    UAV's when its loop reads the setpoint's datagram (before parsing), as the floor's
+    receiver does."""
     pub = {p[1]: p[2] for p in trace.get("mocap", []) if p[0] == "pub"}
     drive_arr = {p[1]: p[2] for p in trace.get(ugv, []) if p[0] == "drive"}
     sp_arr: dict[str, tuple[list[int], list[int]]] = {}

@@ -157,3 +157,29 @@ def test_command_table_dispatch_acks_and_retries(wired):
     # Every table entry names a real message type / command of the dialect.
     assert all(hasattr(ml, f"MAVLINK_MSG_ID_{name}") for name in uav_commands.HANDLERS)
     assert set(uav_commands.COMMANDS) <= {v for k, v in vars(ml).items() if k.startswith("MAV_CMD_")}
+
+
+def test_setpoint_trace_stamps_arrival_not_handling(wired):
+    """The benchmark's receipt stamp of a setpoint is when its datagram was read, not
+    when its handler ran: two setpoints drained in one receive and handled 30 ms later
+    carry stamps from inside the receive, in order (the UGV's stamp is likewise its
+    Zenoh callback's, and the floor's receiver stamps at recv)."""
+    node, server, peer, client = wired
+    node.trace.enabled = True
+    q = frames.quat_from_euler(0.0, 0.0, 0.0)
+    for _ in range(2):
+        client.send(client.mav.set_attitude_target_encode(
+            0, node.sysid, node.compid, codec.AT_RATE_IGNORE[0] | codec.AT_RATE_IGNORE[1], list(q), 0.0, 0.0, 0.0, 0.5))
+    select.select([server.fileno()], [], [], 2.0)
+    time.sleep(0.01)  # the second datagram queued too
+    before = time.monotonic_ns()
+    got = server.receive(time.monotonic())
+    after = time.monotonic_ns()
+    assert [m.get_type() for _, m in got] == ["SET_ATTITUDE_TARGET"] * 2
+    time.sleep(0.03)
+    handled = time.monotonic_ns()
+    for p, m in got:
+        node._handle(p, m, time.monotonic())
+    stamps = [pt[2] for pt in node.trace._points if pt[0] == "sp"]
+    assert len(stamps) == 2 and node.counters["attitude_targets"] == 2
+    assert before <= stamps[0] <= stamps[1] <= after < handled

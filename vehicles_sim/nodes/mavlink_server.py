@@ -31,6 +31,7 @@ os.environ["MAVLINK20"] = "1"
 
 import errno
 import socket
+import time
 from collections import deque
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -191,12 +192,18 @@ class MavlinkServer:
     # ------------------------------------------------------------------ receive
 
     def receive(self, now_s: float) -> list[tuple[Peer, object]]:
-        """Every datagram waiting now, parsed: (peer, message) for each valid frame."""
+        """Every datagram waiting now, parsed: (peer, message) for each valid frame.
+
+        Each message carries ``_rx_ns``, ``time.monotonic_ns()`` when its datagram was
+        read (before parsing, as pymavlink's mavutil puts ``_timestamp`` on what it
+        reads): the arrival the benchmark's trace stamps, not the moment a handler ran
+        after the frames queued before it."""
         out: list[tuple[Peer, object]] = []
         c = self.counters
         while True:
             try:
                 data, addr = self._sock.recvfrom(_MAX_DATAGRAM)
+                rx_ns = time.monotonic_ns()
             except BlockingIOError:
                 return out
             except OSError as exc:
@@ -234,6 +241,7 @@ class MavlinkServer:
                 peer.last_rx_s = now_s
                 peer.received += 1
                 c.messages += 1
+                m._rx_ns = rx_ns
                 out.append((peer, m))
 
     def _count_signing(self) -> None:

@@ -397,8 +397,10 @@ def on_ftp(node: UavNode, peer: Peer, msg, now: float) -> None:
 
 
 def _setpoint_heard(node: UavNode, msg, counter: str) -> bool:
-    """Trace and count a setpoint frame; True when it is addressed to us."""
-    node.trace("sp", msg.get_seq(), time.monotonic_ns())
+    """Trace and count a setpoint frame; True when it is addressed to us. The trace
+    stamp is its datagram's arrival (``_rx_ns``, see MavlinkServer.receive), as the
+    UGV stamps a drive command in Zenoh's callback and the floor's receiver at recv."""
+    node.trace("sp", msg.get_seq(), getattr(msg, "_rx_ns", 0) or time.monotonic_ns())
     node.counters[counter] += 1
     return _addressed(node, msg)
 
