@@ -108,8 +108,10 @@ def latencies_ms(trace: dict[str, list[list]], *, ugv: str, uavs: list[str]) -> 
             out[ugv].append((drive_arr[drive_seq] - t_pub) / 1e6)
         for name, seq in zip(uavs, sp_seqs):
             times, seqs = sp_arr[name]
-            # The first setpoint with that (wrapping) MAVLink seq received after it left.
-            i = bisect.bisect_left(times, t_send - 1_000_000)
+            # The first setpoint with that (wrapping) MAVLink seq received after the
+            # frame was published (t_send is stamped after the whole cycle, later than
+            # the datagram's arrival when the GCS is preempted after sending).
+            i = bisect.bisect_left(times, t_pub)
             while i < len(times) and times[i] - t_send < 50_000_000:
                 if seqs[i] == seq:
                     out[name].append((times[i] - t_pub) / 1e6)
@@ -139,7 +141,7 @@ def stages_ms(trace: dict[str, list[list]], *, uav: str) -> dict[str, list[float
         if frame < 0 or frame in seen or frame not in pub or sent < begin or not trigger:
             continue
         seen.add(frame)
-        i = bisect.bisect_left(times, sent - 1_000_000)
+        i = bisect.bisect_left(times, pub[frame])
         while i < len(times) and times[i] - sent < 50_000_000:
             if seqs[i] == sp_seq.get(frame):
                 break

@@ -456,7 +456,7 @@ def charts_drawn(page: Any, expected: dict[str, dict[str, tuple[int, int, int]]]
 def wait_charts_drawn(page: Any, expected: dict[str, dict[str, tuple[int, int, int]]], timeout_s: float, what: str, *,
                       min_rows: int, min_pixels: int) -> None:  # fmt: skip
     """Poll :func:`charts_drawn` until it is None; on time-out the test fails with the
-    last thing it found missing (rows, x scale or pixels: three different faults)."""
+    last thing it found missing (the chart, rows, x scale or pixels: different faults)."""
     last: list[str | None] = [None]
 
     def drawn() -> bool:

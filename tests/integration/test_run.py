@@ -37,9 +37,10 @@ def test_run_completes_within_bounds_and_near_simulate(tmp_path, reaper):
     # maxima get 20 mm and the RMS errors, which one moment does not move, keep 5 mm.
     # The yaw maximum gets 1 deg: 0.31 deg in quiet runs, 0.82 once in a loaded CI run
     # (57 late attitude ticks), 0.27 in simulation; a frame or sign error is degrees.
-    # A stall over 0.25 s (the UAV process counts it: lag_resets, skipped, not
-    # replayed) moves a maximum further: then the maxima answer to the paper's bounds
-    # above only, and the RMS errors still to the simulation.
+    # A stall of the UAV process over 0.25 s (it counts them: lag_resets, skipped, not
+    # replayed; none in a normal run) can move its maxima further: then the UAV's
+    # maxima answer to the paper's bounds above only; its RMS errors and all of the
+    # UGV's still to the simulation.
     stats = json.loads((out / "logs" / "uav1.log").read_text().split("uav uav1 stats ", 1)[1].splitlines()[0])
     stalled = stats["lag_resets"] > 0
     if stalled:
@@ -48,7 +49,7 @@ def test_run_completes_within_bounds_and_near_simulate(tmp_path, reaper):
                               ("ugv", "lateral_rms_m", 0.005), ("ugv", "longitudinal_rms_m", 0.005),
                               ("uav", "x_max_m", 0.02), ("uav", "y_max_m", 0.02), ("uav", "z_max_m", 0.01),
                               ("uav", "xy_rms_m", 0.005), ("uav", "yaw_max_deg", 1.0)):
-        if stalled and "_max_" in key:
+        if stalled and group == "uav" and "_max_" in key:
             continue
         allowed = max(2.0 * sim[group][key], sim[group][key] + floor)
         assert m[group][key] <= allowed, f"{group}.{key}: run {m[group][key]:.4f} vs simulate {sim[group][key]:.4f}"

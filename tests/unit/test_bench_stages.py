@@ -37,6 +37,17 @@ def test_a_setpoint_the_uav_never_received_counts_in_no_stage():
     assert all(not v for v in stages_ms(tr, uav="uav1").values())
 
 
+def test_a_setpoint_received_long_before_the_cycle_ended_still_counts():
+    """The GCS preempted after sending: the UAV read the setpoint 2 ms before the
+    cycle's closing stamp. It counts once, in the figure and in the stages."""
+    tr = _trace()
+    tr["gcs"][0] = ["cycle", 1, 1, 104 * MS, 7]
+    lat = latencies_ms(tr, ugv="ugv1", uavs=["uav1"])["uav1"]
+    assert len(lat) == 1 and abs(lat[0] - 1.8) < 1e-12
+    st = stages_ms(tr, uav="uav1")
+    assert len(st["mavlink"]) == 1 and abs(st["mavlink"][0] - 0.3) < 1e-12
+
+
 def _doc(p99_on: float, p99_off: float) -> dict:
     from gcs.processes.bench_stack import _ratio
 

@@ -195,9 +195,9 @@ class MavlinkServer:
         """Every datagram waiting now, parsed: (peer, message) for each valid frame.
 
         Each message carries ``_rx_ns``, ``time.monotonic_ns()`` when its datagram was
-        read (before parsing, as pymavlink's mavutil puts ``_timestamp`` on what it
-        reads): the arrival the benchmark's trace stamps, not the moment a handler ran
-        after the frames queued before it."""
+        read, before parsing (an attribute on the message, like the ``_timestamp``
+        pymavlink's mavutil sets after parsing): the arrival the benchmark's trace
+        stamps, not the moment a handler ran after the frames queued before it."""
         out: list[tuple[Peer, object]] = []
         c = self.counters
         while True:

@@ -263,7 +263,7 @@ class _MavlinkRover:
                 steer = steer_from_yaw_rate(sp.speed_mps, sp.yaw_rate_radps, self.wheelbase_m, node.model.steer_rad)
                 node.on_command(DriveCmd(t_ns=now_ns, seq=self._n, speed_mps=sp.speed_mps, steer_rad=steer,
                                          valid_for_ms=self.valid_for_ms), now_ns)
-                self._trace("drive", self._n, now_ns)
+                self._trace("drive", self._n, m._rx_ns)  # its datagram's arrival (MavlinkServer.receive)
 
     def publish(self, node: SimUgv, now_ns: int, state_due: bool) -> None:
         A = mavlink2
