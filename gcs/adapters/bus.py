@@ -97,24 +97,28 @@ class ZenohSettings:
 class _NotifyingQueue:
     """A bounded queue filled by a Zenoh callback that only stamps, appends and wakes
     (it calls nothing of Zenoh), so a loop can wake the moment a sample arrives
-    instead of at its next tick. Keeps the arrival time of the newest sample."""
+    instead of at its next tick. Each sample is stamped with its arrival; keeps the
+    newest (``last_arrival_ns``) and that of the sample last taken (``taken_arrival_ns``)."""
 
     def __init__(self, depth: int, wake: threading.Event | None) -> None:
         self._q: deque = deque(maxlen=depth)
         self._wake = wake
         self.last_arrival_ns = 0
+        self.taken_arrival_ns = 0
 
     def __call__(self, sample: zenoh.Sample) -> None:
-        self.last_arrival_ns = time.monotonic_ns()
-        self._q.append(sample)
+        t = time.monotonic_ns()
+        self.last_arrival_ns = t
+        self._q.append((t, sample))
         if self._wake is not None:
             self._wake.set()
 
     def try_recv(self):
         try:
-            return self._q.popleft()
+            self.taken_arrival_ns, sample = self._q.popleft()
         except IndexError:
             return None
+        return sample
 
 
 @dataclass
@@ -130,8 +134,14 @@ class Subscription(Generic[M]):
 
     def drain(self) -> list[M]:
         """Every sample waiting now, decoded, oldest first; malformed ones dropped."""
-        out: list[M] = []
+        return [m for _, m in self.drain_stamped()]
+
+    def drain_stamped(self) -> list[tuple[int, M]]:
+        """:meth:`drain`, each message with its own arrival (``time.monotonic_ns()`` in
+        the callback; 0 for a subscription that does not notify)."""
+        out: list[tuple[int, M]] = []
         expected = self.schema.encoding()  # type: ignore[attr-defined]
+        stamped = isinstance(self._sub, _NotifyingQueue)
         while True:
             sample = self._sub.try_recv()  # type: ignore[attr-defined]
             if sample is None:
@@ -149,7 +159,7 @@ class Subscription(Generic[M]):
                     log.warning("dropped malformed sample on %s (%d so far): %s", sample.key_expr, self.malformed, exc)
                 continue
             self.received += 1
-            out.append(msg)
+            out.append((self._sub.taken_arrival_ns if stamped else 0, msg))  # type: ignore[attr-defined]
 
     def latest(self) -> M | None:
         got = self.drain()

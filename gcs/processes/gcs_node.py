@@ -256,8 +256,8 @@ class Gcs:
                         while True:
                             now_ns = time.monotonic_ns()
                             for sub in poses.values():
-                                for p in sub.drain():
-                                    gate.offer(p, sub.last_arrival_ns)
+                                for a, p in sub.drain_stamped():
+                                    gate.offer(p, a)
                             trigger_ns = gate.due(now_ns)
                             if trigger_ns is not None or force.is_set():
                                 break
@@ -274,10 +274,9 @@ class Gcs:
                         samples = []
                         arrival = {}
                         for sub in poses.values():
-                            got = sub.drain()
-                            samples.extend(got)
-                            for p in got:
-                                arrival[id(p)] = sub.last_arrival_ns
+                            for a, p in sub.drain_stamped():
+                                samples.append(p)
+                                arrival[id(p)] = a
                     begin_ns = loop.begin(trigger_ns)
                     now_ns = time.monotonic_ns()
                     t = now_ns / 1e9

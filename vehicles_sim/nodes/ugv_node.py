@@ -70,11 +70,9 @@ class _ZenohDrive:
     def take(self, node: SimUgv, now_ns: int) -> None:
         # Arrival is taken as this tick (at most one period late): stricter on
         # staleness, at most a period more lenient on a future stamp.
-        cmds = self._sub.drain()
-        for cmd in cmds:
+        for arrival_ns, cmd in self._sub.drain_stamped():
             node.on_command(cmd, now_ns)
-        if cmds:
-            self._trace("drive", cmds[-1].seq, self._sub.last_arrival_ns)
+            self._trace("drive", cmd.seq, arrival_ns)  # every command, at its own arrival
 
     def publish(self, node: SimUgv, now_ns: int, state_due: bool) -> None:
         pass
