@@ -48,6 +48,11 @@ class MocapPose(_Msg):
     position_m: Vec3
     quaternion_wxyz: Quat
     tracking_valid: bool
+    frame_bodies: Annotated[int, msgspec.Meta(ge=0, le=1024)] = 0
+    """How many poses the mocap publishes for this frame, this one included (a NatNet
+    frame lists its bodies; an occluded one is left out). 0: not said. With it, the
+    GCS cycles the moment a frame's last published body is in instead of waiting for
+    an occluded one. Optional and additive: a v1 pose without it decodes as before."""
 
 
 class DriveCmd(_Msg):

@@ -82,8 +82,10 @@ class GcsResult:
 
 class FrameGate:
     """When a mocap-triggered cycle runs: as soon as every body of the newest frame has
-    arrived; ``partial_wait_ns`` after that frame's first body when one is missing
-    (occluded); at the watchdog, ``watchdog_ns`` after the last cycle, when frames stop.
+    arrived, or as many as the mocap said it publishes for that frame
+    (``MocapPose.frame_bodies``: an occluded body is not coming); ``partial_wait_ns``
+    after that frame's first body when one is missing and the mocap did not say; at
+    the watchdog, ``watchdog_ns`` after the last cycle, when frames stop.
 
     A body of a frame already cycled without it (it came after the partial wait) runs
     a cycle at once. ``due()`` returns the trigger time that the cycle's wake-up
@@ -101,6 +103,7 @@ class FrameGate:
         """Arrival times (our clock) of the poses the last :meth:`take` returned."""
         self._seq: int | None = None
         self._seen: set[str] = set()
+        self._announced = 0  # the newest frame's frame_bodies (0: not said)
         self._first_ns = 0
         self._last_ns = 0
         self._taken_seq: int | None = None  # the frame the last take() cycled
@@ -122,11 +125,18 @@ class FrameGate:
             self._seq, self._seen, self._first_ns = pose.seq, set(), arrival_ns
         if pose.seq == self._seq:
             self._seen.add(pose.body)
+            self._announced = pose.frame_bodies
             self._last_ns = arrival_ns
 
     def due(self, now_ns: int) -> int | None:
         if self._seq is not None and self._seen:
             if self._seen >= self.bodies:
+                return self._last_ns
+            if self._seq != self._taken_seq and 0 < self._announced <= len(self._seen):
+                # Every pose the mocap published for this frame is in; the missing body
+                # was occluded: no wait. A pose lost on the way leaves the count short,
+                # and the frame waits as below. Partial all the same.
+                self.partial_frames += 1
                 return self._last_ns
             if self._seq == self._taken_seq:
                 # A body of a frame already cycled without it (later than the partial

@@ -260,9 +260,10 @@ def _bridge(cfg, src, vehicle_of, frames: _Frames, stop, deadline_ns, t_end) -> 
                 kind = msg[0]
                 if kind == "frame":
                     _, seq, t_exp, t_rx, bodies = msg
+                    got = frame_poses(bodies, vehicle_of, src.up_axis, book, t_rx)
                     poses = [(v, MocapPose(t_ns=max(0, t_exp), seq=seq, body=v, position_m=pos,
-                                           quaternion_wxyz=quat, tracking_valid=True))
-                             for v, pos, quat in frame_poses(bodies, vehicle_of, src.up_axis, book, t_rx)]
+                                           quaternion_wxyz=quat, tracking_valid=True, frame_bodies=len(got)))
+                             for v, pos, quat in got]
                     pubs.put_frame(poses)  # the frame's bodies together (bus.FramePublisher)
                     book.frame(t_rx, {v: t_exp for v, _ in poses})
                     if state == "stalled":

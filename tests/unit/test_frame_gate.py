@@ -6,9 +6,9 @@ from gcs.adapters.schemas import MocapPose
 MS = 1_000_000
 
 
-def pose(body, seq):
+def pose(body, seq, frame_bodies=0):
     return MocapPose(t_ns=seq * 8 * MS, seq=seq, body=body, position_m=(0.0, 0.0, 0.0),
-                     quaternion_wxyz=(1.0, 0.0, 0.0, 0.0), tracking_valid=True)
+                     quaternion_wxyz=(1.0, 0.0, 0.0, 0.0), tracking_valid=True, frame_bodies=frame_bodies)
 
 
 def test_complete_frame_triggers_at_its_last_arrival():
@@ -80,3 +80,29 @@ def test_a_mocap_restart_numbering_from_1_again_is_gated_at_once():
     g.take(26 * MS + 40_000)
     g.offer(pose("ugv1", 2), 34 * MS)
     assert g.due(34 * MS + 10_000) is None
+
+
+def test_a_frame_the_mocap_says_is_short_goes_without_the_partial_wait():
+    """frame_bodies: the mocap published one pose for frame 5 (uav1 occluded), so the
+    gate cycles on its arrival instead of 1 ms later. Said 2 and one lost on the way,
+    it waits as before; a late body of the short frame still runs its own cycle."""
+    g = FrameGate({"ugv1", "uav1"}, partial_wait_ns=1 * MS, watchdog_ns=15 * MS)
+    g.take(0)
+    g.offer(pose("ugv1", 5, frame_bodies=1), 10 * MS)
+    assert g.due(10 * MS + 5_000) == 10 * MS
+    assert g.partial_frames == 1
+    assert [p.body for p in g.take(10 * MS + 5_000)] == ["ugv1"]
+    assert g.due(10 * MS + 6_000) is None  # taken: not again
+    # Said 2, only one came (the other lost in transit): the partial wait as before.
+    g.offer(pose("ugv1", 6, frame_bodies=2), 18 * MS)
+    assert g.due(18 * MS + 500_000) is None
+    assert g.due(19 * MS) == 19 * MS and g.partial_frames == 2
+    g.take(19 * MS)
+    g.offer(pose("uav1", 6, frame_bodies=2), 19 * MS + 200_000)  # the late one
+    assert g.due(19 * MS + 210_000) == 19 * MS + 200_000 and g.partial_frames == 2
+    g.take(19 * MS + 210_000)
+    # A full frame that says so is complete as ever, and not partial.
+    g.offer(pose("ugv1", 7, frame_bodies=2), 26 * MS)
+    assert g.due(26 * MS + 10_000) is None
+    g.offer(pose("uav1", 7, frame_bodies=2), 26 * MS + 40_000)
+    assert g.due(26 * MS + 50_000) == 26 * MS + 40_000 and g.partial_frames == 2

@@ -173,3 +173,13 @@ def test_stamps_and_seqs_are_non_negative_int64():
     for t_ns, ok in [(0, True), (INT63 - 1, True), (INT63, False), (-1, False), (2**64, False), (1.0, False)]:
         payload = json.dumps(dict(VALID[DriveCmd], t_ns=t_ns)).encode()
         assert (decode_or_documented_error(payload, DriveCmd) is not None) == ok, t_ns
+
+
+def test_frame_bodies_is_optional_and_bounded():
+    """MocapPose.frame_bodies: a v1 pose without it decodes (0, not said); a count out
+    of 0..1024 or not an integer is rejected like any bad field."""
+    assert schemas.decode(json.dumps(VALID[MocapPose]).encode(), MocapPose).frame_bodies == 0
+    assert schemas.decode(json.dumps(dict(VALID[MocapPose], frame_bodies=2)).encode(), MocapPose).frame_bodies == 2
+    for bad in (-1, 1025, 1.5, "2", None):
+        with pytest.raises(msgspec.ValidationError):
+            schemas.decode(json.dumps(dict(VALID[MocapPose], frame_bodies=bad)).encode(), MocapPose)

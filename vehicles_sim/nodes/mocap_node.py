@@ -137,6 +137,7 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
                         position_m=smp.position_m,
                         quaternion_wxyz=smp.quaternion_wxyz,
                         tracking_valid=smp.tracking_valid,
+                        frame_bodies=len(samples),  # the occluded ones are not in samples
                     ))
                     for smp in samples
                 ])
