@@ -315,7 +315,8 @@ class Bus:
     def subscribe_notify(self, key: str, schema: type[M], wake: threading.Event | None, *,
                          depth: int = 16) -> Subscription[M]:
         """Like :meth:`subscribe`, each sample stamped with its arrival on our clock
-        (``last_arrival_ns``), and ``wake`` set when one arrives (None: stamping only)."""
+        (:meth:`Subscription.drain_stamped`; the newest in ``last_arrival_ns``), and
+        ``wake`` set when one arrives (None: stamping only)."""
         queue = _NotifyingQueue(depth, wake)
         # indirect=False: called on zenoh's network thread itself, not handed to a Python
         # thread of zenoh-python's first (one thread wake less per sample: traced tandem

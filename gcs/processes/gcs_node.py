@@ -48,10 +48,11 @@ log = logging.getLogger("tandem.gcs")
 # A frame missing a body (occluded, dropped) is used this long after its first body.
 # A frame's bodies leave the mocap together (bus.FramePublisher); in two traced tandem
 # runs (3555 and 3576 complete frames) the last arrived after the first p50 47-53 us,
-# p90 200 us, p99 0.65 ms, p99.9 1.1-1.3 ms, max 2 ms. Waiting longer delays every
-# occluded frame (the simulated mocap drops 1 % of bodies: 2 % of frames; with a 2 ms
-# wait they set the p99 of mocap_to_setpoint_ms); a body later than this is not lost,
-# it starts a cycle of its own at once (FrameGate.due).
+# p90 200 us, p99 0.65 ms, p99.9 1.1-1.3 ms, max 2 ms. An occluded body is not waited
+# for when the mocap says how many poses its frame holds (MocapPose.frame_bodies); the
+# wait is for a pose lost on the way, or a sender that does not say (with a 2 ms wait
+# occluded frames set the p99 of mocap_to_setpoint_ms); a body later than this is not
+# lost, it starts a cycle of its own at once (FrameGate.due).
 _PARTIAL_FRAME_WAIT_NS = 1_000_000
 # After done/aborted the loop runs this much longer so the last disarm acks arrive.
 _LINGER_S = 0.5
@@ -225,10 +226,12 @@ class Gcs:
                 ugv = cfg.ugv.name
                 bodies = [ugv, *(f.name for f in cfg.team.followers)]
                 wake = threading.Event()
-                if cfg.rates.gcs_trigger == "mocap":
-                    poses = {b: bus.subscribe_notify(k.mocap_pose(b), MocapPose, wake, depth=16) for b in bodies}
-                else:
-                    poses = {b: bus.subscribe(k.mocap_pose(b), MocapPose, depth=16) for b in bodies}
+                # Every pose is stamped with its arrival on our clock (the estimator judges
+                # freshness and future stamps by it); the mocap trigger also wakes the loop.
+                # A timer-driven GCS once read plain channels, arrival 0: every pose was
+                # "from the future" and rejected.
+                trigger_wake = wake if cfg.rates.gcs_trigger == "mocap" else None
+                poses = {b: bus.subscribe_notify(k.mocap_pose(b), MocapPose, trigger_wake, depth=16) for b in bodies}
                 self._subs = poses
                 gate = FrameGate(
                     bodies,

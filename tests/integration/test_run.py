@@ -114,3 +114,23 @@ def test_run_in_position_mode_for_stock_autopilots(tmp_path, reaper):
     # ground: while arming and after touchdown.
     assert stats["position_targets"] > 1000
     assert stats["attitude_targets"] < stats["position_targets"] / 4
+
+
+def test_run_with_the_timer_trigger_completes_on_fresh_poses(tmp_path, reaper):
+    """rates.gcs_trigger = "timer": the GCS cycles on its own clock at gcs_hz, and its
+    poses still carry their arrival on our clock. It once read them with arrival 0, so
+    the estimator took every pose for one from the future and the mission never got off
+    the ground."""
+    from gcs.config import save_config
+
+    cfg_path = save_config(load_config(overrides={"rates": {"gcs_trigger": "timer"}}), tmp_path / "timer.toml")
+    out = tmp_path / "run"
+    m = finished_run(reaper, out, "--config", str(cfg_path))
+    assert m["completed"] is True and m["failsafes"] == []
+    for name, est in m["counters"]["estimators"].items():
+        assert est["rejected_future"] == 0 and est["accepted"] > 1000, (name, est)
+    for (group, key), bound in PAPER_BOUNDS.items():
+        if key not in ("roll_max_deg", "pitch_max_deg"):
+            assert m[group][key] <= bound, f"{group}.{key} = {m[group][key]}"
+    time.sleep(0.5)
+    assert processes_mentioning(str(out)) == []
