@@ -40,16 +40,24 @@ def test_run_completes_within_bounds_and_near_simulate(tmp_path, reaper):
     # A stall of the UAV process over 0.25 s (it counts them: lag_resets, skipped, not
     # replayed; none in a normal run) can move its maxima further: then the UAV's
     # maxima answer to the paper's bounds above only; its RMS errors and all of the
-    # UGV's still to the simulation.
+    # UGV's still to the simulation. Likewise a stall of the GCS's own loop (its
+    # metrics: a cycle that began over 50 ms after its trigger, jitter_us max; the p50
+    # is ~0.08 ms): commands stop
+    # for that long and every vehicle's maxima move (UGV longitudinal 41 mm against 12
+    # in simulation once, after a 76 ms gap in a loaded CI run): then every maximum
+    # answers to the paper's bounds only, and the RMS errors still to the simulation.
     stats = json.loads((out / "logs" / "uav1.log").read_text().split("uav uav1 stats ", 1)[1].splitlines()[0])
     stalled = stats["lag_resets"] > 0
-    if stalled:
-        print(f"the UAV process stalled {stats['lag_resets']} time(s): maxima held to the paper's bounds only")
+    gcs_late_ms = m["gcs_loop"]["jitter_us"]["max"] / 1e3
+    gcs_stalled = gcs_late_ms > 50.0
+    if stalled or gcs_stalled:
+        print(f"stalls: UAV process {stats['lag_resets']}, GCS cycle at most {gcs_late_ms:.0f} ms late: "
+              "maxima held to the paper's bounds only")
     for group, key, floor in (("ugv", "lateral_max_m", 0.005), ("ugv", "longitudinal_max_m", 0.01),
                               ("ugv", "lateral_rms_m", 0.005), ("ugv", "longitudinal_rms_m", 0.005),
                               ("uav", "x_max_m", 0.02), ("uav", "y_max_m", 0.02), ("uav", "z_max_m", 0.01),
                               ("uav", "xy_rms_m", 0.005), ("uav", "yaw_max_deg", 1.0)):
-        if stalled and group == "uav" and "_max_" in key:
+        if "_max_" in key and (gcs_stalled or (stalled and group == "uav")):
             continue
         allowed = max(2.0 * sim[group][key], sim[group][key] + floor)
         assert m[group][key] <= allowed, f"{group}.{key}: run {m[group][key]:.4f} vs simulate {sim[group][key]:.4f}"
