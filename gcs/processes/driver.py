@@ -7,10 +7,11 @@ the Zenoh and MAVLink adapters. What a cycle does is written once, here:
 1. ingest: each pose sample into the station's estimators (sender's stamp, our arrival
    time, frame seq), noting which UAV poses to forward as vision;
 2. step: the links' status into :meth:`Station.step`;
-3. act: requests through :func:`gcs.core.interfaces.dispatch`, each UAV's setpoint
-   (attitude, or the position reference for an autopilot that runs its own position
-   loop), the UGV's drive command, then vision (after the setpoints: vision is not on
-   the mocap -> setpoint path);
+3. act: requests through :func:`gcs.core.interfaces.dispatch`, the UGV's drive
+   command (first: its path on is the longer one, see :meth:`StationDriver._act`), each
+   UAV's setpoint (attitude, or the position reference for an autopilot that runs its
+   own position loop), then vision (after the setpoints: vision is not on the mocap ->
+   setpoint path);
 4. record: events, one telemetry row (``tandem.telemetry.v1``), and the tracking
    errors during the cooperative phase, from truth when the simulation gives it.
 
@@ -133,6 +134,13 @@ class StationDriver:
                 dispatch(self.uavs[req.vehicle], req.action)
             except Exception:  # a link's refusal must not stop the cycle
                 log.exception("request %s failed", req)
+        # The UGV's command first: its path on from here is the longer one (a Zenoh put,
+        # then zenoh's transmit thread and the car's callback: 0.2-0.3 ms in the stack,
+        # against a UDP datagram's 0.05 ms), and the UAV's pack and sendto (0.1 ms, more
+        # when the woken vehicle preempts us) no longer sit in front of it. Traced
+        # tandem runs (issue 12): the UGV's median over the UAV's went from 0.26-0.37 ms
+        # to 0.06-0.07 ms; the UAV's rose by about the put, 0.03-0.08 ms.
+        self.ugv.send_drive(now_ns, out.drive)
         for name, sp in out.setpoints.items():
             if sp is None:
                 continue
@@ -141,7 +149,6 @@ class StationDriver:
                 self.uavs[name].send_position_target(ref)
             else:
                 self.uavs[name].send_attitude_target(sp)
-        self.ugv.send_drive(now_ns, out.drive)
 
     def halt_ugv(self, now_ns: int) -> None:
         """Command the UGV to rest (the last thing a stopping GCS sends)."""

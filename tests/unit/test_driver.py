@@ -5,6 +5,7 @@ reaches them and answer like an autopilot that does what it is told."""
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 
@@ -205,6 +206,22 @@ def test_a_drive_command_goes_out_every_cycle_stamped_with_the_cycle_time(base_c
     assert all(cmd.speed_mps == 0.0 for _, cmd in w.ugv.drives)  # the car waits for the UAV
     w.driver.halt_ugv(123)
     assert w.ugv.drives[-1] == (123, DriveCommand(0.0, 0.0))
+
+
+def test_each_cycle_sends_the_drive_before_the_setpoints(base_cfg):
+    # Issue 12: the UGV's command has the longer path after the GCS (a Zenoh hop), so
+    # it leaves first; the UAVs' setpoints follow in the same cycle.
+    w = World(base_cfg)
+    w.run(0.5)
+    starts = [j for j, e in enumerate(w.log) if e[0] == "cycle"] + [len(w.log)]
+    checked = 0
+    for a, b in itertools.pairwise(starts):
+        cycle = w.log[a + 1:b]
+        sends = [e for e in cycle if e[1] in ("drive", "attitude", "position")]
+        if ("uav1", "attitude") in cycle:
+            assert sends[0] == ("ugv", "drive"), cycle
+            checked += 1
+    assert checked >= 40
 
 
 def test_vision_is_forwarded_at_vision_hz_only_with_vision_path_gcs(base_cfg):
