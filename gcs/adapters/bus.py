@@ -97,14 +97,13 @@ class ZenohSettings:
 class _NotifyingQueue:
     """A bounded queue filled by a Zenoh callback that only stamps, appends and wakes
     (it calls nothing of Zenoh), so a loop can wake the moment a sample arrives
-    instead of at its next tick. Each sample is stamped with its arrival; keeps the
-    newest (``last_arrival_ns``) and that of the sample last taken (``taken_arrival_ns``)."""
+    instead of at its next tick. Each sample is queued with its arrival
+    (``time.monotonic_ns()``); the newest arrival is kept in ``last_arrival_ns``."""
 
     def __init__(self, depth: int, wake: threading.Event | None) -> None:
         self._q: deque = deque(maxlen=depth)
         self._wake = wake
         self.last_arrival_ns = 0
-        self.taken_arrival_ns = 0
 
     def __call__(self, sample: zenoh.Sample) -> None:
         t = time.monotonic_ns()
@@ -113,12 +112,12 @@ class _NotifyingQueue:
         if self._wake is not None:
             self._wake.set()
 
-    def try_recv(self):
+    def try_recv_stamped(self) -> tuple[int, zenoh.Sample] | None:
+        """The oldest ``(arrival_ns, sample)``, or None when empty."""
         try:
-            self.taken_arrival_ns, sample = self._q.popleft()
+            return self._q.popleft()
         except IndexError:
             return None
-        return sample
 
 
 @dataclass
@@ -134,18 +133,28 @@ class Subscription(Generic[M]):
 
     def drain(self) -> list[M]:
         """Every sample waiting now, decoded, oldest first; malformed ones dropped."""
-        return [m for _, m in self.drain_stamped()]
+        return self._take(False)  # type: ignore[return-value]
 
     def drain_stamped(self) -> list[tuple[int, M]]:
         """:meth:`drain`, each message with its own arrival (``time.monotonic_ns()`` in
         the callback; 0 for a subscription that does not notify)."""
-        out: list[tuple[int, M]] = []
+        return self._take(True)  # type: ignore[return-value]
+
+    def _take(self, stamps: bool) -> list:
+        out: list = []
         expected = self.schema.encoding()  # type: ignore[attr-defined]
-        stamped = isinstance(self._sub, _NotifyingQueue)
+        queue = self._sub if isinstance(self._sub, _NotifyingQueue) else None
         while True:
-            sample = self._sub.try_recv()  # type: ignore[attr-defined]
-            if sample is None:
-                return out
+            if queue is not None:
+                got = queue.try_recv_stamped()
+                if got is None:
+                    return out
+                arrival, sample = got
+            else:
+                sample = self._sub.try_recv()  # type: ignore[attr-defined]
+                if sample is None:
+                    return out
+                arrival = 0
             try:
                 enc = str(sample.encoding)
                 if enc != expected:
@@ -159,7 +168,7 @@ class Subscription(Generic[M]):
                     log.warning("dropped malformed sample on %s (%d so far): %s", sample.key_expr, self.malformed, exc)
                 continue
             self.received += 1
-            out.append((self._sub.taken_arrival_ns if stamped else 0, msg))  # type: ignore[attr-defined]
+            out.append((arrival, msg) if stamps else msg)
 
     def latest(self) -> M | None:
         got = self.drain()

@@ -32,8 +32,6 @@ import threading
 import time
 
 _READY = "floor ready"
-# The GCS's GIL switch interval (gcs_node._SWITCH_INTERVAL_S), for the relay.
-_SWITCH_INTERVAL_S = 0.0005
 # Fewer frames than this share of those sent (after the first second): a broken chain.
 _MIN_SHARE = 0.9
 
@@ -96,8 +94,9 @@ def _relay(endpoint: str, rx_port: int, deadline_ns: int) -> None:
 
     from gcs.adapters import schemas
     from gcs.adapters.schemas import MocapPose
+    from gcs.processes.runtime import GIL_SWITCH_INTERVAL_S
 
-    sys.setswitchinterval(_SWITCH_INTERVAL_S)
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))  # loopback only, not the wildcard an unbound sendto takes
     dest = ("127.0.0.1", rx_port)

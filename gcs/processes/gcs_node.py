@@ -27,6 +27,7 @@ from gcs.core.mission import Phase
 from gcs.adapters.mcap_log import run_loggers
 from gcs.adapters.recorder import RunRecorder, default_run_dir
 from gcs.processes.runtime import (
+    GIL_SWITCH_INTERVAL_S,
     CycleStats,
     FixedRateLoop,
     install_stop_signals,
@@ -57,11 +58,6 @@ _PARTIAL_FRAME_WAIT_NS = 1_000_000
 # After done/aborted the loop runs this much longer so the last disarm acks arrive.
 _LINGER_S = 0.5
 _STATUS_HZ = 5.0
-# The GIL switch interval for the whole run. The loop writes run.mcap between frames
-# and each MAVLink reader parses in Python; a mocap sample's Zenoh callback (and then
-# the woken loop) waits for the GIL up to this long when one of them holds it, not
-# CPython's default 5 ms. 5 interleaved tandem-run pairs, 5 ms vs 0.5 ms (issue 12).
-_SWITCH_INTERVAL_S = 0.0005
 
 
 # How each [ugv] link judges the car alive (gcs/adapters/links/ugv.py), for preflight's line.
@@ -216,7 +212,7 @@ class Gcs:
         driver: StationDriver | None = None
         run_logs: list = []  # run.mcap (gcs.adapters.mcap_log), closed in the finally
         old_switch_s = sys.getswitchinterval()
-        sys.setswitchinterval(min(old_switch_s, _SWITCH_INTERVAL_S))
+        sys.setswitchinterval(min(old_switch_s, GIL_SWITCH_INTERVAL_S))
         try:
             # With [mocap.source] backend = "motioncapture": tandem mocap-bridge as a
             # restarted child, inside the session it publishes to (stopped before it closes).
