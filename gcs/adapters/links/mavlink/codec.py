@@ -133,17 +133,11 @@ class VisionPose(NamedTuple):
 # --- SET_ATTITUDE_TARGET ------------------------------------------------------------------
 
 
-def encode_attitude_target(
-    *,
-    time_boot_ms: int,
-    target_system: int,
-    target_component: int,
-    quaternion_wxyz: Sequence[float] | None,
-    body_rates_flu_radps: Sequence[float | None] = _NONE3,
-    thrust: float | None,
-) -> mavlink2.MAVLink_set_attitude_target_message:
-    """SET_ATTITUDE_TARGET from an ENU/FLU attitude (None: ATTITUDE_IGNORE), FLU body
-    rates (None per axis: that rate ignored) and thrust 0..1 (None: ignored)."""
+def _attitude_target_wire(
+    quaternion_wxyz: Sequence[float] | None, body_rates_flu_radps: Sequence[float | None], thrust: float | None
+) -> tuple[int, Sequence[float], list[float], float]:
+    """SET_ATTITUDE_TARGET's type_mask, NED/FRD quaternion, FRD body rates and thrust
+    (see :func:`encode_attitude_target`); raises CodecError."""
     mask = 0
     used: list[float] = []
     if quaternion_wxyz is None:
@@ -174,28 +168,67 @@ def encode_attitude_target(
             raise CodecError("attitude target: thrust outside 0..1")
     if not finite(*used):
         raise CodecError("attitude target: a value is not finite")
+    return mask, q_ned, rates_frd, thrust_wire
+
+
+def encode_attitude_target(
+    *,
+    time_boot_ms: int,
+    target_system: int,
+    target_component: int,
+    quaternion_wxyz: Sequence[float] | None,
+    body_rates_flu_radps: Sequence[float | None] = _NONE3,
+    thrust: float | None,
+) -> mavlink2.MAVLink_set_attitude_target_message:
+    """SET_ATTITUDE_TARGET from an ENU/FLU attitude (None: ATTITUDE_IGNORE), FLU body
+    rates (None per axis: that rate ignored) and thrust 0..1 (None: ignored)."""
+    mask, q_ned, rates_frd, thrust_wire = _attitude_target_wire(quaternion_wxyz, body_rates_flu_radps, thrust)
     return mavlink2.MAVLink_set_attitude_target_message(
         time_boot_ms, target_system, target_component, mask, list(q_ned), *rates_frd, thrust_wire
     )
 
 
-def attitude_target_message(
-    target: AttitudeTarget, *, time_boot_ms: int, target_system: int, target_component: int
-) -> mavlink2.MAVLink_set_attitude_target_message:
-    """SET_ATTITUDE_TARGET of the outer loop's :class:`AttitudeTarget`: the ENU/FLU ZYX
-    attitude as a NED/FRD quaternion, thrust, and body yaw rate = -ENU yaw rate (FRD z
-    points down; exact when level, where the heading rate and the body z rate agree);
-    roll and pitch rates ignored."""
+def _outer_loop_wire(target: AttitudeTarget) -> tuple[int, Sequence[float], list[float], float]:
+    """The outer loop's :class:`AttitudeTarget` on the wire: the ENU/FLU ZYX attitude
+    as a NED/FRD quaternion, thrust, and body yaw rate = -ENU yaw rate (FRD z points
+    down; exact when level, where the heading rate and the body z rate agree); roll
+    and pitch rates ignored."""
     r, p, y = target.roll_rad, target.pitch_rad, target.yaw_rad
     if not finite(r, p, y):
         raise CodecError("attitude target: an angle is not finite")
-    return encode_attitude_target(
-        time_boot_ms=time_boot_ms,
-        target_system=target_system,
-        target_component=target_component,
-        quaternion_wxyz=frames.quat_from_euler(r, p, y),
-        body_rates_flu_radps=(None, None, target.yaw_rate_radps),
-        thrust=target.thrust,
+    return _attitude_target_wire(frames.quat_from_euler(r, p, y), (None, None, target.yaw_rate_radps), target.thrust)
+
+
+def attitude_target_message(
+    target: AttitudeTarget, *, time_boot_ms: int, target_system: int, target_component: int
+) -> mavlink2.MAVLink_set_attitude_target_message:
+    """SET_ATTITUDE_TARGET of the outer loop's :class:`AttitudeTarget` (see
+    :func:`_outer_loop_wire`)."""
+    mask, q, rates, thrust = _outer_loop_wire(target)
+    return mavlink2.MAVLink_set_attitude_target_message(
+        time_boot_ms, target_system, target_component, mask, list(q), *rates, thrust
+    )
+
+
+_AT = mavlink2.MAVLink_set_attitude_target_message
+AT_MSG_ID: int = _AT.id
+AT_CRC_EXTRA: int = _AT.crc_extra
+
+
+def attitude_target_payload(
+    target: AttitudeTarget, *, time_boot_ms: int, target_system: int, target_component: int
+) -> bytes:
+    """The payload of :func:`attitude_target_message`'s message, packed without building
+    the message object (the setpoint's hot path: :meth:`Transport.send_payload` frames
+    it). On this VM, work of a few µs takes 20-50x as long after the loop's sleep
+    between frames (cold caches), so the message object and pymavlink's generic packing
+    cost 0.04 ms per setpoint; tests/unit/test_mavlink_framing.py checks the bytes
+    against pymavlink's."""
+    mask, q, rates, thrust = _outer_loop_wire(target)
+    # The wire order of MAVLink_set_attitude_target_message.pack (fields by size).
+    return _AT.unpacker.pack(
+        time_boot_ms, q[0], q[1], q[2], q[3], rates[0], rates[1], rates[2], thrust,
+        target_system, target_component, mask,
     )
 
 

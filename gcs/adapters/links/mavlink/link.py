@@ -430,7 +430,9 @@ class MavlinkLink(VehicleActions, VisionForwarding):
         return False
 
     def _send_setpoint(self, msg: Any) -> bool:
-        t = self._send(msg)
+        return self._sent_setpoint(self._send(msg))
+
+    def _sent_setpoint(self, t: int) -> bool:
         if t:
             self._n_setpoints += 1
             self.last_setpoint_ns = t
@@ -445,7 +447,8 @@ class MavlinkLink(VehicleActions, VisionForwarding):
         if self._autopilot == mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA and not self._ardupilot.thrust_is_thrust:
             return self._reject_setpoint("attitude target", "ArduPilot's GUID_OPTIONS bit 3 not confirmed yet")
         try:
-            msg = codec.attitude_target_message(
+            # Packed straight to its payload (no message object): the setpoint's hot path.
+            payload = codec.attitude_target_payload(
                 target,
                 time_boot_ms=self._time_boot_ms(),
                 target_system=self.target_system,
@@ -453,7 +456,7 @@ class MavlinkLink(VehicleActions, VisionForwarding):
             )
         except codec.CodecError as exc:
             return self._reject_setpoint("attitude target", str(exc))
-        return self._send_setpoint(msg)
+        return self._sent_setpoint(self._transport.send_payload(codec.AT_MSG_ID, codec.AT_CRC_EXTRA, payload))
 
     def send_position_target(self, ref: PositionReference) -> bool:
         """SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED) of an ENU reference (see

@@ -19,6 +19,7 @@ import os
 
 os.environ["MAVLINK20"] = "1"
 
+import hashlib
 import logging
 import math
 import pathlib
@@ -30,6 +31,7 @@ from collections.abc import Callable
 from typing import Any
 
 from pymavlink import mavutil
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs.adapters.links.mavlink.signing import (
     ReplayGuard,
@@ -41,6 +43,48 @@ from gcs.adapters.links.mavlink.signing import (
 from gcs.adapters.links.url import MavlinkUrl, parse_mavlink_url
 
 log = logging.getLogger("tandem.mavlink")
+
+try:  # pymavlink's own choice of CRC (a dependency of pymavlink 2.4.50)
+    from fastcrc.crc16 import mcrf4xx as _mcrf4xx
+except ImportError:  # pragma: no cover - pymavlink falls back the same way
+    _mcrf4xx = None
+
+_V2_HEADER = struct.Struct("<BBBBBBBHB")
+_V2_CRC = struct.Struct("<H")
+_V2_LINK_TS = struct.Struct("<BQ")
+
+
+def frame_v2(mav: Any, msg_id: int, crc_extra: int, payload: bytes) -> bytes:
+    """One MAVLink 2 frame of ``payload`` from ``mav`` (a pymavlink ``MAVLink``), byte for
+    byte what ``mav.send`` of the message would write: pymavlink's
+    ``MAVLink_message._pack`` and ``sign_packet`` (trailing zeros of the payload cut,
+    CRC-16/MCRF4XX with the message's CRC extra, a signature of the link id, the
+    signing timestamp, then that timestamp advanced) and ``MAVLink.send``'s sequence and
+    counters. Built with fewer objects, for the setpoint's hot path (tests check the
+    bytes against pymavlink's, signed and unsigned)."""
+    n = len(payload)
+    while n > 1 and payload[n - 1] == 0:
+        n -= 1
+    signing = mav.signing
+    signed = signing.sign_outgoing
+    body = _V2_HEADER.pack(0xFD, n, 1 if signed else 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+                           msg_id & 0xFFFF, msg_id >> 16) + payload[:n]
+    if _mcrf4xx is not None:
+        crc = _mcrf4xx(bytes((crc_extra,)), _mcrf4xx(body[1:], 0xFFFF))
+    else:  # pragma: no cover
+        x = mavlink2.x25crc(body[1:])
+        x.accumulate(bytes((crc_extra,)))
+        crc = x.crc
+    frame = body + _V2_CRC.pack(crc)
+    if signed:
+        frame += _V2_LINK_TS.pack(signing.link_id, signing.timestamp)[:7]
+        frame += hashlib.sha256(signing.secret_key + frame).digest()[:6]
+        signing.timestamp += 1
+    mav.seq = (mav.seq + 1) % 256
+    mav.total_packets_sent += 1
+    mav.total_bytes_sent += len(frame)
+    return frame
+
 
 SELECT_S = 0.02
 """Longest the reader waits for bytes: bounds close() latency and timer jitter."""
@@ -259,6 +303,23 @@ class Transport:
             if self._tlog is not None:
                 self._tlog.write(msg.get_msgbuf())  # the bytes just sent, signature included
             self.last_tx_seq = (tx.seq - 1) & 0xFF  # pymavlink advanced it past this frame
+            self.sent += 1
+            return time.monotonic_ns()
+
+    def send_payload(self, msg_id: int, crc_extra: int, payload: bytes) -> int:
+        """:meth:`send` of a message given as its packed payload (:func:`frame_v2`): the
+        same bytes on the wire and in the tlog, without a message object."""
+        with self._send_lock:
+            tx = self.tx
+            if self._thread is None:
+                return 0
+            stamp_outgoing(tx)
+            seq = tx.seq
+            frame = frame_v2(tx, msg_id, crc_extra, payload)
+            tx.file.write(frame)
+            if self._tlog is not None:
+                self._tlog.write(frame)
+            self.last_tx_seq = seq
             self.sent += 1
             return time.monotonic_ns()
 
