@@ -2,8 +2,9 @@
 
 Rules it keeps (ARCHITECTURE.md, and zenoh-python's own advice):
 
-- Every sample goes through a handler and is taken with ``try_recv`` from the owner's
-  loop; nothing calls Zenoh from a callback. The notifying subscriptions' callback
+- Every sample goes through a handler and is taken with ``try_recv`` (a notifying
+  subscription's with ``try_recv_stamped``) from the owner's loop; nothing calls Zenoh
+  from a callback. The notifying subscriptions' callback
   (:class:`_NotifyingQueue`: stamp, append, set an event) runs on zenoh's network
   thread itself; every other subscription is a ``RingChannel``.
 - Command topics publish with ``Priority.REAL_TIME``, ``express=True`` and

@@ -134,13 +134,18 @@ class StationDriver:
                 dispatch(self.uavs[req.vehicle], req.action)
             except Exception:  # a link's refusal must not stop the cycle
                 log.exception("request %s failed", req)
-        # The UGV's command first: its path on from here is the longer one (a Zenoh put,
-        # then zenoh's transmit thread and the car's callback: 0.2-0.3 ms in the stack,
-        # against a UDP datagram's 0.05 ms), and the UAV's pack and sendto (0.1 ms, more
-        # when the woken vehicle preempts us) no longer sit in front of it. Traced
-        # tandem runs (issue 12): the UGV's median over the UAV's went from 0.26-0.37 ms
-        # to 0.06-0.07 ms; the UAV's rose by about the put, 0.03-0.08 ms.
-        self.ugv.send_drive(now_ns, out.drive)
+        # The UGV's command first: over Zenoh (the default [ugv] link) its path on from
+        # here is the longer one (the put, zenoh's transmit thread and the car's
+        # callback: 0.2-0.3 ms in the stack, against a UDP datagram's 0.05 ms), and the
+        # UAV's pack and sendto (0.1 ms, more when the woken vehicle preempts us) no
+        # longer sit in front of it. Traced tandem runs (issue 12): the UGV's median
+        # over the UAV's went from 0.26-0.37 ms to 0.06-0.07 ms; the UAV's rose by
+        # about the put, 0.03-0.08 ms. (With ugv.link = "mavlink" both are datagrams.)
+        drive_error: Exception | None = None
+        try:
+            self.ugv.send_drive(now_ns, out.drive)
+        except Exception as exc:  # the UAVs' setpoints still leave this cycle, then it is raised
+            drive_error = exc
         for name, sp in out.setpoints.items():
             if sp is None:
                 continue
@@ -149,6 +154,8 @@ class StationDriver:
                 self.uavs[name].send_position_target(ref)
             else:
                 self.uavs[name].send_attitude_target(sp)
+        if drive_error is not None:
+            raise drive_error
 
     def halt_ugv(self, now_ns: int) -> None:
         """Command the UGV to rest (the last thing a stopping GCS sends)."""

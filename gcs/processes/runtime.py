@@ -51,6 +51,7 @@ parses in Python; a mocap sample's Zenoh callback (and then the woken loop) wait
 the GIL up to this long when one of them holds it, not CPython's default 5 ms. 5
 interleaved tandem-run pairs, 5 ms vs 0.5 ms (issue 12)."""
 
+
 class CycleStats:
     """Compute time of each cycle (``begin()``..``end()``) and its wake-up latency (from
     the trigger — a deadline or a sample's arrival — to ``begin()``): the two figures a

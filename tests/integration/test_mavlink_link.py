@@ -617,6 +617,24 @@ def test_attitude_target_conversion(roll, pitch, yaw):
     assert (m.target_system, m.target_component) == (1, 1)
 
 
+def test_attitude_target_packed_by_hand_and_by_pymavlink_reach_the_peer_alike(monkeypatch):
+    # codec.AT_PAYLOAD_PACKED False stands for a pymavlink whose SET_ATTITUDE_TARGET has
+    # another layout: the link then sends through pymavlink's own pack.
+    from gcs.adapters.links.mavlink import codec
+
+    got = {}
+    for packed in (True, False):
+        monkeypatch.setattr(codec, "AT_PAYLOAD_PACKED", packed)
+        peer = FakeAutopilot()
+        with peer, make_link(peer) as link:
+            assert link.wait_connected(2.0)
+            assert link.send_attitude_target(AttitudeTarget(0.1, -0.2, 0.3, thrust=0.55, yaw_rate_radps=0.4))
+            m = peer.wait_for("SET_ATTITUDE_TARGET")[0]
+            assert link.last_setpoint_seq == m.get_seq()  # the bench's trace matches by it
+            got[packed] = (tuple(m.q), m.thrust, m.body_yaw_rate, m.type_mask, m.target_system, m.target_component)
+    assert got[True] == got[False]
+
+
 def test_attitude_target_physical_meaning():
     """A nose-down (forward-accelerating) FLU pitch tilts the FRD body x axis below the
     horizon, east-facing: check with the rotation matrix of the wire quaternion."""

@@ -224,6 +224,25 @@ def test_each_cycle_sends_the_drive_before_the_setpoints(base_cfg):
     assert checked >= 40
 
 
+def test_a_ugv_link_that_raises_still_lets_the_setpoints_out_then_raises(base_cfg):
+    # The drive goes first; a UGV link that fails must not cost the UAVs that cycle's
+    # setpoints (as when the drive went last), and the error still reaches the loop.
+    w = World(base_cfg)
+    w.run(0.3)
+
+    def broken(t_ns, cmd):
+        w.log.append(("ugv", "drive-failed"))
+        raise RuntimeError("zenoh session closed")
+
+    w.ugv.send_drive = broken
+    before = len(w.log)
+    with pytest.raises(RuntimeError, match="zenoh session closed"):
+        w.run(0.01)
+    tail = w.log[before:]
+    assert ("ugv", "drive-failed") in tail
+    assert ("uav1", "attitude") in tail[tail.index(("ugv", "drive-failed")):]
+
+
 def test_vision_is_forwarded_at_vision_hz_only_with_vision_path_gcs(base_cfg):
     cfg = with_mavlink(base_cfg, vision_path="gcs", vision_hz=30.0)
     w = World(cfg)

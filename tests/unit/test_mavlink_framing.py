@@ -18,7 +18,7 @@ from gcs.adapters.links.mavlink.transport import frame_v2
 from gcs.core.control.position import AttitudeTarget
 
 KEY = bytes(range(32))
-IDS = {"target_system": 1, "target_component": 1}
+IDS = {"target_system": 3, "target_component": 1}  # distinct: a swap would show
 
 
 class Capture:
@@ -67,10 +67,10 @@ def test_the_setpoint_frame_is_pymavlinks_byte_for_byte(signed, link_id):
 
 def test_trailing_zero_bytes_are_cut_as_pymavlink_cuts_them():
     # type_mask 0 and target component 0 end the wire order: MAVLink 2 drops them.
-    payload = mav2.MAVLink_set_attitude_target_message.unpacker.pack(0, 1.0, 0, 0, 0, 0, 0, 0, 0.5, 1, 0, 0)
+    payload = mav2.MAVLink_set_attitude_target_message.unpacker.pack(0, 1.0, 0, 0, 0, 0, 0, 0, 0.5, 3, 0, 0)
     ours, theirs = sender(signed=True), sender(signed=True)
     frame = frame_v2(ours, codec.AT_MSG_ID, codec.AT_CRC_EXTRA, payload)
-    theirs.send(mav2.MAVLink_set_attitude_target_message(0, 1, 0, 0, [1.0, 0, 0, 0], 0, 0, 0, 0.5))
+    theirs.send(mav2.MAVLink_set_attitude_target_message(0, 3, 0, 0, [1.0, 0, 0, 0], 0, 0, 0, 0.5))
     assert frame == theirs.file.frames[-1]
     assert frame[1] == len(payload) - 2
 
@@ -85,7 +85,7 @@ def test_a_signed_frame_parses_with_its_signature_checked_and_its_fields_kept():
     (msg,) = rx.parse_buffer(frame)
     assert msg.get_type() == "SET_ATTITUDE_TARGET" and msg._signed
     want = codec.attitude_target_message(t, time_boot_ms=42, **IDS)
-    assert (msg.time_boot_ms, msg.type_mask, msg.target_system) == (42, want.type_mask, 1)
+    assert (msg.time_boot_ms, msg.type_mask, msg.target_system, msg.target_component) == (42, want.type_mask, 3, 1)
     assert msg.q == pytest.approx(want.q, abs=1e-7) and msg.thrust == pytest.approx(0.6, abs=1e-7)
     # One flipped payload bit: the CRC (and the signature) no longer hold, nothing is taken.
     bad = bytearray(frame)
@@ -95,6 +95,11 @@ def test_a_signed_frame_parses_with_its_signature_checked_and_its_fields_kept():
     rx2.robust_parsing = True
     got = rx2.parse_buffer(bytes(bad)) or []
     assert not any(m.get_type() == "SET_ATTITUDE_TARGET" for m in got)
+
+
+def test_this_pymavlink_has_the_layout_the_payload_packs():
+    # Else the link falls back to pymavlink's own pack (a newer message layout).
+    assert codec.AT_PAYLOAD_PACKED
 
 
 def test_the_payload_rejects_what_the_message_rejects():

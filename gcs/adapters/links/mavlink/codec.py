@@ -213,6 +213,13 @@ def attitude_target_message(
 _AT = mavlink2.MAVLink_set_attitude_target_message
 AT_MSG_ID: int = _AT.id
 AT_CRC_EXTRA: int = _AT.crc_extra
+# attitude_target_payload packs this wire layout by hand; a pymavlink whose message
+# differs (a new extension field) sends through the message object instead.
+AT_PAYLOAD_PACKED: bool = (
+    _AT.unpacker.format == "<I4fffffBBB"
+    and list(_AT.ordered_fieldnames) == ["time_boot_ms", "q", "body_roll_rate", "body_pitch_rate",
+                                         "body_yaw_rate", "thrust", "target_system", "target_component", "type_mask"]
+)
 
 
 def attitude_target_payload(
@@ -221,9 +228,10 @@ def attitude_target_payload(
     """The payload of :func:`attitude_target_message`'s message, packed without building
     the message object (the setpoint's hot path: :meth:`Transport.send_payload` frames
     it). On this VM, work of a few µs takes 20-50x as long after the loop's sleep
-    between frames (cold caches), so the message object and pymavlink's generic packing
-    cost 0.04 ms per setpoint; tests/unit/test_mavlink_framing.py checks the bytes
-    against pymavlink's."""
+    between frames (cold caches): the message object and pymavlink's generic packing
+    took 125 µs there against 80 µs for this (micro-benchmark), and the GCS cycle stage
+    ~0.06 ms less in traced runs. Only when :data:`AT_PAYLOAD_PACKED`;
+    tests/unit/test_mavlink_framing.py checks the bytes against pymavlink's."""
     mask, q, rates, thrust = _outer_loop_wire(target)
     # The wire order of MAVLink_set_attitude_target_message.pack (fields by size).
     return _AT.unpacker.pack(

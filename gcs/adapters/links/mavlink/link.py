@@ -54,6 +54,7 @@ import logging
 import math
 import threading
 import time
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -430,13 +431,14 @@ class MavlinkLink(VehicleActions, VisionForwarding):
         return False
 
     def _send_setpoint(self, msg: Any) -> bool:
-        return self._sent_setpoint(self._send(msg))
+        t = self._send(msg)
+        return self._sent_setpoint(t, self._transport.last_tx_seq)
 
-    def _sent_setpoint(self, t: int) -> bool:
+    def _sent_setpoint(self, t: int, seq: int) -> bool:
         if t:
             self._n_setpoints += 1
             self.last_setpoint_ns = t
-            self.last_setpoint_seq = self._transport.last_tx_seq
+            self.last_setpoint_seq = seq
         return bool(t)
 
     def send_attitude_target(self, target: AttitudeTarget) -> bool:
@@ -446,31 +448,31 @@ class MavlinkLink(VehicleActions, VisionForwarding):
         # The flavour first: a PX4 link pays one comparison, as before the setup moved out.
         if self._autopilot == mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA and not self._ardupilot.thrust_is_thrust:
             return self._reject_setpoint("attitude target", "ArduPilot's GUID_OPTIONS bit 3 not confirmed yet")
-        try:
-            # Packed straight to its payload (no message object): the setpoint's hot path.
-            payload = codec.attitude_target_payload(
-                target,
-                time_boot_ms=self._time_boot_ms(),
-                target_system=self.target_system,
-                target_component=self.target_component,
-            )
-        except codec.CodecError as exc:
-            return self._reject_setpoint("attitude target", str(exc))
-        return self._sent_setpoint(self._transport.send_payload(codec.AT_MSG_ID, codec.AT_CRC_EXTRA, payload))
+        if not codec.AT_PAYLOAD_PACKED:  # a pymavlink with another layout: its own pack
+            msg = self._encode("attitude target", codec.attitude_target_message, target)
+            return msg is not None and self._send_setpoint(msg)
+        # Packed straight to its payload (no message object): the setpoint's hot path.
+        payload = self._encode("attitude target", codec.attitude_target_payload, target)
+        if payload is None:
+            return False
+        t = self._transport.send_payload(codec.AT_MSG_ID, codec.AT_CRC_EXTRA, payload)
+        return self._sent_setpoint(t, self._transport.last_payload_seq)
 
     def send_position_target(self, ref: PositionReference) -> bool:
         """SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED) of an ENU reference (see
         :func:`.codec.position_target_message`). Returns True when sent."""
+        msg = self._encode("position target", codec.position_target_message, ref)
+        return msg is not None and self._send_setpoint(msg)
+
+    def _encode(self, what: str, encode: Callable[..., Any], value: Any) -> Any | None:
+        """``encode(value, ...)`` addressed to this vehicle, now; None (counted, logged)
+        when the codec refuses it (a NaN never reaches the wire)."""
         try:
-            msg = codec.position_target_message(
-                ref,
-                time_boot_ms=self._time_boot_ms(),
-                target_system=self.target_system,
-                target_component=self.target_component,
-            )
+            return encode(value, time_boot_ms=self._time_boot_ms(), target_system=self.target_system,
+                          target_component=self.target_component)
         except codec.CodecError as exc:
-            return self._reject_setpoint("position target", str(exc))
-        return self._send_setpoint(msg)
+            self._reject_setpoint(what, str(exc))
+            return None
 
     # --- status ------------------------------------------------------------------------
 

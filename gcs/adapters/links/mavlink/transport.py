@@ -197,6 +197,9 @@ class Transport:
         self._send_lock = threading.Lock()
         self.last_tx_seq = 0
         """The MAVLink seq of the newest frame sent (for tracing)."""
+        self.last_payload_seq = 0
+        """That of the newest :meth:`send_payload` frame, set under the send lock (the
+        reader thread's heartbeats move ``last_tx_seq`` at any time)."""
         self.sent = 0
         self.tlog_path = pathlib.Path(tlog_path) if tlog_path is not None else None
         self._tlog: Tlog | None = None
@@ -319,7 +322,7 @@ class Transport:
             tx.file.write(frame)
             if self._tlog is not None:
                 self._tlog.write(frame)
-            self.last_tx_seq = seq
+            self.last_tx_seq = self.last_payload_seq = seq
             self.sent += 1
             return time.monotonic_ns()
 
