@@ -455,8 +455,9 @@ class MavlinkLink(VehicleActions, VisionForwarding):
         payload = self._encode("attitude target", codec.attitude_target_payload, target)
         if payload is None:
             return False
-        t = self._transport.send_payload(codec.AT_MSG_ID, codec.AT_CRC_EXTRA, payload)
-        return self._sent_setpoint(t, self._transport.last_payload_seq)
+        # The seq from under the send lock: the reader thread's heartbeats move last_tx_seq.
+        t, seq = self._transport.send_payload(codec.AT_MSG_ID, codec.AT_CRC_EXTRA, payload)
+        return self._sent_setpoint(t, seq)
 
     def send_position_target(self, ref: PositionReference) -> bool:
         """SET_POSITION_TARGET_LOCAL_NED (MAV_FRAME_LOCAL_NED) of an ENU reference (see

@@ -197,9 +197,6 @@ class Transport:
         self._send_lock = threading.Lock()
         self.last_tx_seq = 0
         """The MAVLink seq of the newest frame sent (for tracing)."""
-        self.last_payload_seq = 0
-        """That of the newest :meth:`send_payload` frame, set under the send lock (the
-        reader thread's heartbeats move ``last_tx_seq`` at any time)."""
         self.sent = 0
         self.tlog_path = pathlib.Path(tlog_path) if tlog_path is not None else None
         self._tlog: Tlog | None = None
@@ -297,34 +294,32 @@ class Transport:
 
     def send(self, msg: Any) -> int:
         """Pack (sign) and send one message; monotonic_ns after it left, 0 when closed."""
-        with self._send_lock:
-            tx = self.tx
-            if self._thread is None:
-                return 0
-            stamp_outgoing(tx)
-            tx.send(msg)
-            if self._tlog is not None:
-                self._tlog.write(msg.get_msgbuf())  # the bytes just sent, signature included
-            self.last_tx_seq = (tx.seq - 1) & 0xFF  # pymavlink advanced it past this frame
-            self.sent += 1
-            return time.monotonic_ns()
+        return self._send_locked(msg, None)[0]
 
-    def send_payload(self, msg_id: int, crc_extra: int, payload: bytes) -> int:
+    def send_payload(self, msg_id: int, crc_extra: int, payload: bytes) -> tuple[int, int]:
         """:meth:`send` of a message given as its packed payload (:func:`frame_v2`): the
-        same bytes on the wire and in the tlog, without a message object."""
+        same bytes on the wire and in the tlog, without a message object. Returns
+        (monotonic_ns after it left, 0 when closed; the frame's seq)."""
+        return self._send_locked(None, (msg_id, crc_extra, payload))
+
+    def _send_locked(self, msg: Any, packed: tuple[int, int, bytes] | None) -> tuple[int, int]:
         with self._send_lock:
             tx = self.tx
             if self._thread is None:
-                return 0
+                return 0, 0
             stamp_outgoing(tx)
-            seq = tx.seq
-            frame = frame_v2(tx, msg_id, crc_extra, payload)
-            tx.file.write(frame)
+            seq = tx.seq  # the frame's: pymavlink (and frame_v2) advance it past it
+            if packed is None:
+                tx.send(msg)
+                frame = msg.get_msgbuf()  # the bytes just sent, signature included
+            else:
+                frame = frame_v2(tx, *packed)
+                tx.file.write(frame)
             if self._tlog is not None:
                 self._tlog.write(frame)
-            self.last_tx_seq = self.last_payload_seq = seq
+            self.last_tx_seq = seq
             self.sent += 1
-            return time.monotonic_ns()
+            return time.monotonic_ns(), seq
 
     # --- the reader thread ---------------------------------------------------------------
 
