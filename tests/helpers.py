@@ -44,6 +44,31 @@ def processes_mentioning(text: str) -> list[int]:
     return found
 
 
+def fifo_allowed() -> bool:
+    """Whether this process may take SCHED_FIFO (root, CAP_SYS_NICE or an rtprio limit),
+    tried on a throwaway thread: what ``[realtime] priority`` needs."""
+    import os
+    import threading
+
+    if not hasattr(os, "sched_setscheduler"):
+        return False
+    box = []
+
+    def probe() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))
+        except OSError:
+            box.append(False)
+        else:
+            box.append(True)
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+    t = threading.Thread(target=probe)
+    t.start()
+    t.join()
+    return box[0]
+
+
 def tandem(*args: str, **kw):
     """``python -m gcs.cli ARGS`` as a subprocess in its own session (process group), so
     a test's :func:`reaper` can kill it and all its children also when the test fails."""

@@ -11,7 +11,7 @@ The package's modules, one responsibility each; every public name is importable 
 
 - ``loader``: read, ``extends``, merge overrides, convert, :class:`ConfigError`; save.
 - ``root``: :class:`Config`, the whole file, and the checks that span sections.
-- ``scenario``: deployment, rates, trajectory, mission, safety, estimation.
+- ``scenario``: deployment, rates, realtime, trajectory, mission, safety, estimation.
 - ``vehicles``: the UGV (plant, controllers, link), the UAVs' airframe and design, the team.
 - ``world``: the mocap (simulated and real source), the wind, the simulator.
 - ``network``: Zenoh (endpoints, security, TLS), MAVLink, the viewer.
@@ -31,7 +31,7 @@ from gcs.config.loader import (
 from gcs.config.network import Mavlink, Viewer, Zenoh, ZenohSecurity, ZenohTls
 from gcs.config.params import params_from
 from gcs.config.root import Config
-from gcs.config.scenario import Deployment, Estimation, Mission, Rates, Safety, Trajectory
+from gcs.config.scenario import Deployment, Estimation, Mission, Rates, Realtime, Safety, Trajectory
 from gcs.config.vehicles import (
     Airframe,
     AttitudeDesign,
@@ -51,7 +51,7 @@ __all__ = [
     "DEFAULT_CONFIG_PATH", "MOCAP_SYSTEMS",
     "Airframe", "AttitudeDesign", "Config", "ConfigError", "Deployment", "Estimation", "Follower", "Mavlink",
     "MavlinkUrl", "Mission", "Mocap", "MocapSource", "Name", "NonNeg", "NonNegVec3", "Pos", "PosVec3",
-    "PositionControl", "Prob", "Pursuit", "Rates", "Safety", "Sim", "SimUav", "SimUgv", "SpeedControl", "Team",
+    "PositionControl", "Prob", "Pursuit", "Rates", "Realtime", "Safety", "Sim", "SimUav", "SimUgv", "SpeedControl", "Team",
     "Trajectory", "Uav", "Ugv", "UgvMavlink", "UgvRos2", "Vec2", "Vec3", "Viewer", "Wind", "Zenoh",
     "ZenohSecurity", "ZenohTls",
     "config_from_dict", "config_to_dict", "load_config", "params_from", "save_config",

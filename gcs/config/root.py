@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from gcs.config._base import _S
 from gcs.config.network import Mavlink, Viewer, Zenoh
-from gcs.config.scenario import Deployment, Estimation, Mission, Rates, Safety, Trajectory
+from gcs.config.scenario import Deployment, Estimation, Mission, Rates, Realtime, Safety, Trajectory
 from gcs.config.vehicles import Team, Uav, Ugv
 from gcs.config.world import Mocap, Sim, Wind
 
@@ -17,6 +17,7 @@ from gcs.config.world import Mocap, Sim, Wind
 class Config(_S):
     deployment: Deployment
     rates: Rates
+    realtime: Realtime
     trajectory: Trajectory
     ugv: Ugv
     uav: Uav

@@ -41,6 +41,16 @@ class Rates(_S):
                 raise ValueError(f"physics_hz must be a whole multiple of {name} (the simulation steps in whole physics steps)")
 
 
+class Realtime(_S):
+    priority: Annotated[int, msgspec.Meta(ge=0, le=49)]
+    """SCHED_FIFO priority (``chrt -f``) of every process on a run's control path: the
+    GCS, the mocap bridge, the router, and the simulated vehicles and mocap; 0 = the
+    normal scheduler. Below 50, the priority of the kernel's interrupt threads on a
+    PREEMPT_RT kernel: a loop above them can starve the network card it talks through.
+    Needs root, CAP_SYS_NICE or an rtprio limit; without, a warning and the normal
+    scheduler (:func:`gcs.processes.runtime.realtime`)."""
+
+
 # Consecutive waypoints closer than this are one point (the path's heading is undefined).
 _WAYPOINT_MIN_GAP_M = 1.0e-3
 

@@ -202,6 +202,9 @@ def format_report(doc: dict) -> str:
             m = doc["mocap_to_setpoint_ms"]
             lines.append(f"{'  floor (bench_floor)':<32}{fl['p50']:>12.3f}  p50, p99 {fl['p99']:.3f} ms: the hops alone; "
                          f"first UAV over floor {m['over_floor_p50']:.2f}x p50, {m['over_floor_p99']:.2f}x p99")
+        sched = doc.get("stack_scheduling")
+        if sched:
+            lines.append(f"{'  stack threads by policy':<32}  " + ", ".join(f"{k}: {n}" for k, n in sched.items()))
         by = doc["mocap_to_setpoint_ms"].get("by_vehicle", {})
         for k, d in by.items():
             lines.append(f"{'mocap_to_setpoint_ms ' + k:<32}{d['p50']:>12.3f}  p50, p99 {d['p99']:.3f} ms ({d['samples']} samples)")

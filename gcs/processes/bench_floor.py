@@ -13,7 +13,7 @@ it right before each traced stack run, so both see the same machine, and reports
 first UAV's latency over it (issue 12: on this shared 2-vCPU VM the same chain
 measured p50 0.42-1.17 ms from one minute to the next).
 
-``python -m gcs.processes.bench_floor {pub,relay,rx} ...`` are the three roles;
+``python -m gcs.processes.bench_floor {pub,relay,rx} PRIORITY ...`` are the three roles;
 :func:`floor_chain` runs them and joins their stamps (one host clock,
 ``time.monotonic_ns``).
 """
@@ -186,10 +186,12 @@ def _ready_line(proc: subprocess.Popen, timeout_s: float) -> str:
     return box[0]
 
 
-def floor_chain(seconds: float = 10.0, *, rate_hz: float = 120.0) -> dict:
+def floor_chain(seconds: float = 10.0, *, rate_hz: float = 120.0, realtime_priority: int = 0) -> dict:
     """Run the three-process chain for ``seconds``; p50/p99 (ms) and samples of mocap
     publish -> the setpoint's datagram read by the receiver, the first second left out
-    (links warming up).
+    (links warming up). ``realtime_priority``: each role under SCHED_FIFO at it, as the
+    stack's processes run under ``[realtime] priority`` (0: the normal scheduler), so
+    that the floor and the stack are scheduled alike.
     RuntimeError when a role fails or times out, or fewer than 90 % of those frames
     came through."""
     import numpy as np
@@ -205,7 +207,7 @@ def floor_chain(seconds: float = 10.0, *, rate_hz: float = 120.0) -> dict:
     procs: list[subprocess.Popen] = []
 
     def spawn(*args: str) -> subprocess.Popen:
-        p = subprocess.Popen([*py, *args], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+        p = subprocess.Popen([*py, args[0], str(realtime_priority), *args[1:]], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                              text=True)
         procs.append(p)
         return p
@@ -248,7 +250,14 @@ def floor_chain(seconds: float = 10.0, *, rate_hz: float = 120.0) -> dict:
 
 
 def main(argv: list[str]) -> int:
-    role = argv[0]
+    from gcs.processes.runtime import realtime
+
+    role, priority, argv = argv[0], int(argv[1]), argv[1:]
+    with realtime(priority, prog=f"bench floor {role}"):
+        return _role(role, argv)
+
+
+def _role(role: str, argv: list[str]) -> int:
     if role == "pub":
         _pub(argv[1], pathlib.Path(argv[2]), float(argv[3]), float(argv[4]))
     elif role == "relay":

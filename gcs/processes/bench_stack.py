@@ -45,6 +45,31 @@ def _cpu_s(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / _CLK_TCK  # utime + stime
 
 
+_POLICY_NAMES = {getattr(os, k): k for k in ("SCHED_OTHER", "SCHED_FIFO", "SCHED_RR", "SCHED_BATCH", "SCHED_IDLE")
+                 if hasattr(os, k)}
+
+
+def thread_scheduling(pids) -> dict[str, int]:
+    """How many threads of these processes run under each policy (``"SCHED_FIFO 20"``,
+    ``"SCHED_OTHER"``), read from the kernel: what the bench's figures were measured
+    under (``[realtime] priority``), whatever the processes said."""
+    out: dict[str, int] = {}
+    for pid in pids:
+        try:
+            tids = [int(t.name) for t in pathlib.Path(f"/proc/{pid}/task").iterdir()]
+        except OSError:
+            continue
+        for tid in tids:
+            try:
+                policy, prio = os.sched_getscheduler(tid), os.sched_getparam(tid).sched_priority
+            except OSError:
+                continue  # exited between the listing and the read
+            name = _POLICY_NAMES.get(policy, str(policy))
+            key = f"{name} {prio}" if prio else name
+            out[key] = out.get(key, 0) + 1
+    return dict(sorted(out.items()))
+
+
 class CpuSampler:
     """Samples the CPU time of a set of processes until stopped; a process that has
     exited keeps its last sample (at most one period short)."""
@@ -56,10 +81,13 @@ class CpuSampler:
         self._last: dict[int, float] = {}
         self._stop = threading.Event()
         self._t0 = self._t1 = 0.0
+        self.scheduling: dict[str, int] = {}
+        """Threads per policy of the sampled processes but this one, when it started."""
         self._thread = threading.Thread(target=self._run, name="cpu-sampler", daemon=True)
 
     def start(self) -> None:
         self._t0 = time.monotonic()
+        self.scheduling = thread_scheduling(self.pids - {os.getpid()})
         self._thread.start()
 
     def _sample(self) -> None:
@@ -155,9 +183,10 @@ def stages_ms(trace: dict[str, list[list]], *, uav: str) -> dict[str, list[float
     return out
 
 
-def run_traced(cfg: Config, *, viewer: bool, duration_s: float | None = None,
-               mcap: bool = True) -> tuple[float, dict, pathlib.Path]:
-    """One ``tandem run`` with tracing; returns (stack CPU %, trace, run folder).
+def run_traced(cfg: Config, *, viewer: bool, duration_s: float | None = None, mcap: bool = True,
+               scheduling: dict | None = None) -> tuple[float, dict, pathlib.Path]:
+    """One ``tandem run`` with tracing; returns (stack CPU %, trace, run folder), and
+    fills ``scheduling`` with the stack's threads per policy (:func:`thread_scheduling`).
     ``mcap=False`` runs it with ``TANDEM_MCAP=0`` (no run.mcap: the recording's cost).
     The run folder is in a temp folder of its own: :func:`discard` it when read (a
     failed run's is kept, named in the error)."""
@@ -187,6 +216,8 @@ def run_traced(cfg: Config, *, viewer: bool, duration_s: float | None = None,
             os.environ.pop("TANDEM_MCAP", None)
         else:
             os.environ["TANDEM_MCAP"] = old_mcap
+    if scheduling is not None:
+        scheduling.update(sampler.scheduling)
     if rc != 0:
         raise RuntimeError(f"tandem run exited {rc}; see {tmp / 'run' / 'logs'}")
     return cpu, load_trace(trace_dir), tmp / "run"
@@ -205,14 +236,16 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
     per_vehicle: dict[str, list[float]] = {}
     stages: dict[str, list[float]] = {}
     floors: list[dict] = []
+    scheduling: dict[str, int] = {}
     uavs = [f.name for f in cfg.team.followers]
     for _ in range(runs):
         try:
-            floors.append(floor_chain(10.0 if quick else 20.0, rate_hz=cfg.mocap.rate_hz))
+            floors.append(floor_chain(10.0 if quick else 20.0, rate_hz=cfg.mocap.rate_hz,
+                                      realtime_priority=cfg.realtime.priority))
         except RuntimeError as exc:  # a broken floor loses its own figure, not the bench's
             print(f"tandem bench: {exc}", file=sys.stderr, flush=True)
             floors.append({"p50": math.nan, "p99": math.nan, "samples": 0})
-        cpu, trace, run = run_traced(cfg, viewer=False)
+        cpu, trace, run = run_traced(cfg, viewer=False, scheduling=scheduling)
         cpu_nv.append(cpu)
         loop_nv.append(_gcs_loop(run))
         discard(run)
@@ -257,6 +290,8 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
             "stages": {k: {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)), "samples": len(v)}
                        for k, v in stages.items() if v},
         },
+        # What the stack's threads ran under ([realtime] priority), from the kernel.
+        "stack_scheduling": scheduling,
         "stack_cpu_percent": {
             "no_viewer": statistics.median(cpu_nv),
             "viewer": statistics.median(cpu_v) if cpu_v else float("nan"),

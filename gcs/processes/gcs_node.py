@@ -32,7 +32,9 @@ from gcs.processes.runtime import (
     FixedRateLoop,
     install_stop_signals,
     load_config_or_exit,
+    normal_scheduling,
     ready,
+    realtime,
     viewer_overrides,
 )
 from gcs.adapters.schemas import GcsStatus, MocapPose
@@ -213,6 +215,9 @@ class Gcs:
         run_logs: list = []  # run.mcap (gcs.adapters.mcap_log), closed in the finally
         old_switch_s = sys.getswitchinterval()
         sys.setswitchinterval(min(old_switch_s, GIL_SWITCH_INTERVAL_S))
+        # Before the session and the links: their threads inherit the policy.
+        rt = realtime(cfg.realtime.priority, prog="tandem gcs")
+        scheduling = rt.__enter__()
         try:
             # With [mocap.source] backend = "motioncapture": tandem mocap-bridge as a
             # restarted child, inside the session it publishes to (stopped before it closes).
@@ -250,7 +255,7 @@ class Gcs:
                 if self.viewer_enabled:
                     self._start_viewer(rec)
                 ready(f"gcs up: {len(links)} UAV link(s), run folder {self.out_dir}")
-                rec.event(time.monotonic(), "start", {"followers": list(links), "ugv": ugv})
+                rec.event(time.monotonic(), "start", {"followers": list(links), "ugv": ugv, "scheduling": scheduling})
                 mission = self.station.mission
                 # Decimated by time: mocap-triggered cycles run at the mocap rate, not gcs_hz.
                 status_period_ns, last_status_ns = int(1e9 / _STATUS_HZ), 0
@@ -383,6 +388,7 @@ class Gcs:
                     rec.event(t, "stopped", {"reason": mission.shutdown_reason})
                 time.sleep(0.05)  # let the last commands leave before the sockets close
         finally:
+            rt.__exit__(None, None, None)
             sys.setswitchinterval(old_switch_s)
             trace.close()
             for link in links.values():
@@ -523,7 +529,8 @@ class Gcs:
             from gcs.adapters.viewer import Viewer
         except ImportError:
             return
-        self.viewer = Viewer(self.cfg, self.station)
+        with normal_scheduling():  # the web server's threads never hold a core the loop waits for
+            self.viewer = Viewer(self.cfg, self.station)
         rec.event(time.monotonic(), "viewer", {"url": self.viewer.url})
         print(f"viewer: {self.viewer.url}", flush=True)
 

@@ -60,6 +60,7 @@ import msgspec
 
 from gcs.adapters.mocap_source import BadPose, RateBook, pose_to_enu
 from gcs.config import Config, MocapSource, save_config
+from gcs.processes.runtime import realtime
 
 EXIT_NO_CONNECTION = 3
 EXIT_READER_LOST = 1
@@ -172,6 +173,12 @@ def run(cfg: Config, *, stop: threading.Event, duration_s: float | None = None) 
     exit status (module docstring)."""
     src = cfg.mocap.source
     vehicle_of = {rigid: vehicle for vehicle, rigid in src.bodies.items()}
+    with realtime(cfg.realtime.priority, prog="mocap-bridge"):  # the reader child inherits it
+        return _run(cfg, src, vehicle_of, stop, duration_s)
+
+
+def _run(cfg: Config, src: MocapSource, vehicle_of: dict[str, str], stop: threading.Event,
+         duration_s: float | None) -> int:
     r_fd, w_fd = os.pipe()
     pid = os.fork()  # before any Zenoh thread exists in this process
     if pid == 0:

@@ -26,6 +26,7 @@ import sys
 import threading
 
 from gcs.config import Config, config_from_dict, config_to_dict, save_config
+from gcs.processes.runtime import realtime
 
 
 def _connect_endpoint(listen: str) -> str:
@@ -75,10 +76,6 @@ def serve(cfg: Config, *, listen: list[str], out_dir: pathlib.Path, stop: thread
           on_ready=None, insecure: bool = False) -> int:
     """Run the router until ``stop`` is set; returns the exit status (2: refused to
     listen unauthenticated beyond loopback without ``insecure``, or cannot listen)."""
-    import zenoh
-
-    from gcs.adapters.bus import router_settings
-
     exposed = [e for e in listen if not is_loopback_endpoint(e)]
     sec = cfg.zenoh.security
     if sec.mode == "none" and exposed and not insecure:
@@ -96,6 +93,15 @@ def serve(cfg: Config, *, listen: list[str], out_dir: pathlib.Path, stop: thread
     out_dir.mkdir(parents=True, exist_ok=True)
     clients = client_config(cfg, listen, out_dir)
     path = save_config(clients, out_dir / "config.toml")
+    with realtime(cfg.realtime.priority, prog="tandem router"):  # Zenoh's threads inherit it
+        return _serve(clients, listen, path, stop, on_ready)
+
+
+def _serve(clients: Config, listen: list[str], path: pathlib.Path, stop: threading.Event, on_ready) -> int:
+    import zenoh
+
+    from gcs.adapters.bus import router_settings
+
     try:
         session = zenoh.open(router_settings(clients, listen=tuple(listen)).to_zenoh())
     except zenoh.ZError as exc:

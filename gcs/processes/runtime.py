@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
 import pathlib
 import signal
 import sys
@@ -50,6 +52,69 @@ bench_floor's relay's. The loop writes run.mcap between frames and each MAVLink 
 parses in Python; a mocap sample's Zenoh callback (and then the woken loop) waits for
 the GIL up to this long when one of them holds it, not CPython's default 5 ms. 5
 interleaved tandem-run pairs, 5 ms vs 0.5 ms (issue 12)."""
+
+
+_RT_POLICIES = (getattr(os, "SCHED_FIFO", -1), getattr(os, "SCHED_RR", -1))
+
+
+@contextlib.contextmanager
+def realtime(priority: int, *, prog: str):
+    """Run the block under ``SCHED_FIFO`` at ``priority`` (``[realtime] priority``), as
+    PX4 runs its tasks on Linux and ros2_control its update loop; 0 leaves the normal
+    scheduler. Enter it on the process's main thread before the Zenoh session, the
+    MAVLink readers and the loop start: threads inherit the policy of the thread that
+    starts them, so Zenoh's runtime and the readers run under it too. Threads already
+    running (numpy's BLAS pool) keep theirs.
+
+    Why: on one host the woken GCS, the simulated UAV and the mocap otherwise wait
+    behind whatever else the normal scheduler runs, and a few microseconds of work wait
+    hundreds (issue 12: three interleaved pairs, every process of the stack SCHED_FIFO
+    against none). A real lab's workstation and vehicle computers want the same.
+
+    Refused (no root, no CAP_SYS_NICE, no rtprio limit) or not Linux: one line on
+    stderr and the normal scheduler; the run goes on. Yields what applies:
+    ``"SCHED_FIFO <p>"``, ``"off"`` or ``"refused"``. The calling thread's policy
+    before is restored on exit, so a test that runs a node in its own process is left
+    as it was."""
+    if priority <= 0:
+        yield "off"
+        return
+    if not hasattr(os, "sched_setscheduler"):
+        print(f"{prog}: [realtime] priority = {priority}: no SCHED_FIFO on this platform; "
+              "running on the normal scheduler", file=sys.stderr, flush=True)
+        yield "refused"
+        return
+    before = os.sched_getscheduler(0), os.sched_getparam(0)
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+    except OSError as exc:
+        print(f"{prog}: [realtime] priority = {priority}: SCHED_FIFO refused ({exc.strerror}); running on "
+              f"the normal scheduler. Allow it with an rtprio limit (limits.conf: '@realtime - rtprio "
+              f"{priority}') or CAP_SYS_NICE, or set [realtime] priority = 0", file=sys.stderr, flush=True)
+        yield "refused"
+        return
+    try:
+        yield f"SCHED_FIFO {priority}"
+    finally:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, *before)
+
+
+@contextlib.contextmanager
+def normal_scheduling():
+    """Threads started inside the block get the normal scheduler, whatever the calling
+    thread runs under (the viewer's web server: it must never hold a core the control
+    loop is waiting for). The calling thread's policy is back on exit."""
+    if not hasattr(os, "sched_getscheduler") or os.sched_getscheduler(0) not in _RT_POLICIES:
+        yield
+        return
+    before = os.sched_getscheduler(0), os.sched_getparam(0)
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # lowering is always allowed
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            os.sched_setscheduler(0, *before)
 
 
 class CycleStats:

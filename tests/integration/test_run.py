@@ -7,13 +7,21 @@ import signal
 import time
 
 import pytest
-from helpers import finished_run, processes_mentioning, tandem
+from helpers import fifo_allowed, finished_run, processes_mentioning, tandem
 
 from gcs.config import load_config
 from gcs.core.metrics import PAPER_BOUNDS
 from vehicles_sim.inprocess import simulate
 
 pytestmark = pytest.mark.timeout(300)
+
+
+def _wait_gcs_up(p, out: pathlib.Path) -> None:
+    """Until the run's GCS says it is up (its log), the run still going."""
+    t0 = time.monotonic()
+    while not (out / "logs" / "gcs.log").exists() or "gcs up" not in (out / "logs" / "gcs.log").read_text():
+        assert time.monotonic() - t0 < 60 and p.poll() is None, p.communicate()
+        time.sleep(0.1)
 
 
 def test_run_completes_within_bounds_and_near_simulate(tmp_path, reaper):
@@ -71,14 +79,41 @@ def test_run_completes_within_bounds_and_near_simulate(tmp_path, reaper):
     assert processes_mentioning(str(out)) == []
 
 
+@pytest.mark.skipif(not fifo_allowed(), reason="this user may not take SCHED_FIFO")
+def test_every_child_of_a_run_takes_the_realtime_policy_and_the_launcher_does_not(tmp_path, reaper):
+    out = tmp_path / "rt"
+    p = tandem("run", "--no-viewer", "--out", str(out))
+    reaper(p)
+    _wait_gcs_up(p, out)
+    want = load_config().realtime.priority
+    policies = {}
+    for pid in processes_mentioning(str(out)):
+        cmd = pathlib.Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        role = next((r for r in ("vehicles_sim ugv", "vehicles_sim mocap", "vehicles_sim uav", "gcs.cli gcs",
+                                 "gcs.cli run") if r in cmd), cmd)
+        # The process's main thread, and how many of its threads run under FIFO.
+        tids = [int(t.name) for t in pathlib.Path(f"/proc/{pid}/task").iterdir()]
+        fifo = sum(1 for t in tids if os.sched_getscheduler(t) == os.SCHED_FIFO)
+        policies[role] = (os.sched_getscheduler(pid), os.sched_getparam(pid).sched_priority, fifo)
+    p.send_signal(signal.SIGINT)
+    p.communicate(timeout=30)
+    for role in ("vehicles_sim ugv", "vehicles_sim mocap", "vehicles_sim uav", "gcs.cli gcs"):
+        policy, prio, fifo = policies[role]
+        assert (policy, prio) == (os.SCHED_FIFO, want), (role, policies)
+        assert fifo >= 4, (role, policies)  # Zenoh's runtime threads inherited it
+    assert policies["gcs.cli run"][:2] == (os.SCHED_OTHER, 0)  # the launcher (and pytest) never
+    start = next(json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()
+                 if json.loads(line)["kind"] == "start")
+    assert start["scheduling"] == f"SCHED_FIFO {want}"
+    time.sleep(0.5)
+    assert processes_mentioning(str(out)) == []
+
+
 def test_ctrl_c_and_a_dying_child_leave_no_process(tmp_path, reaper):
     out = tmp_path / "int"
     p = tandem("run", "--no-viewer", "--out", str(out))
     reaper(p)
-    t0 = time.monotonic()
-    while not (out / "logs" / "gcs.log").exists() or "gcs up" not in (out / "logs" / "gcs.log").read_text():
-        assert time.monotonic() - t0 < 60 and p.poll() is None, p.communicate()
-        time.sleep(0.1)
+    _wait_gcs_up(p, out)
     assert len(processes_mentioning(str(out))) >= 5  # launcher, ugv, mocap, uav, gcs
     p.send_signal(signal.SIGINT)
     p.communicate(timeout=30)
@@ -89,10 +124,7 @@ def test_ctrl_c_and_a_dying_child_leave_no_process(tmp_path, reaper):
     out2 = tmp_path / "dies"
     p = tandem("run", "--no-viewer", "--out", str(out2))
     reaper(p)
-    t0 = time.monotonic()
-    while not (out2 / "logs" / "gcs.log").exists() or "gcs up" not in (out2 / "logs" / "gcs.log").read_text():
-        assert time.monotonic() - t0 < 60 and p.poll() is None, p.communicate()
-        time.sleep(0.1)
+    _wait_gcs_up(p, out2)
     ugv_pid = next(pid for pid in processes_mentioning(str(out2))
                    if b"vehicles_sim ugv" in pathlib.Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" "))
     os.kill(ugv_pid, signal.SIGKILL)

@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from gcs.adapters.bus import Bus, zenoh_settings
-from gcs.processes.runtime import install_stop_signals, load_config_or_exit, ready
+from gcs.processes.runtime import install_stop_signals, load_config_or_exit, ready, realtime
 from gcs.adapters.schemas import MocapPose, Truth
 from gcs.adapters.trace import Trace
 from vehicles_sim.models.mocap import MocapModel, MocapSample
@@ -82,7 +82,8 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
     model = MocapModel(mocap_params(cfg), rng=np.random.default_rng(cfg.sim.seed + 7919))
     period_ns = int(round(1e9 / cfg.mocap.rate_hz))
     trace = Trace("mocap")
-    with Bus(zenoh_settings(cfg, role="mocap"), deployment=cfg.deployment.name, node="mocap") as bus:
+    with realtime(cfg.realtime.priority, prog="mocap"), \
+            Bus(zenoh_settings(cfg, role="mocap"), deployment=cfg.deployment.name, node="mocap") as bus:
         keys = bus.keys
         sub = bus.subscribe(keys.truth_all(), Truth, depth=64)
         pubs = bus.frame_publisher({b: keys.mocap_pose(b) for b in bodies}, MocapPose)

@@ -51,7 +51,7 @@ from gcs.adapters.trace import Trace
 from gcs.adapters.links.mavlink.signing import signing_key_from_config
 from gcs.adapters.bus import Bus, zenoh_settings
 from gcs.config import Config, Follower
-from gcs.processes.runtime import install_stop_signals, load_config_or_exit, ready
+from gcs.processes.runtime import install_stop_signals, load_config_or_exit, ready, realtime
 from gcs.adapters.schemas import Truth
 from vehicles_sim.uav import SimUav, autopilot_params
 from vehicles_sim.autopilot.ardupilot_params import ArduPilotParams
@@ -166,7 +166,8 @@ class UavNode:
 
     def run(self, stop, *, duration_s: float | None = None) -> int:
         cfg = self.cfg
-        with MavlinkServer(
+        # The policy first: the server's reader and Zenoh's threads inherit it.
+        with realtime(cfg.realtime.priority, prog=f"uav {self.name}"), MavlinkServer(
             self.host,
             self.port,
             sysid=self.sysid,

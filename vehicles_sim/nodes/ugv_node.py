@@ -42,7 +42,7 @@ from gcs.core.control.steering import steer_from_yaw_rate
 from gcs.adapters.links.ugv_mavlink import decode_speed_yaw_rate
 from gcs.adapters.links.url import parse_mavlink_url
 from gcs.core.frames import quat_from_euler, yaw_enu_to_ned
-from gcs.processes.runtime import FixedRateLoop, install_stop_signals, load_config_or_exit, ready
+from gcs.processes.runtime import FixedRateLoop, install_stop_signals, load_config_or_exit, ready, realtime
 from gcs.adapters.schemas import DriveCmd, Truth, UgvState
 from gcs.adapters.trace import Trace
 from vehicles_sim.models.bicycle import BODY_HEIGHT_M
@@ -296,7 +296,8 @@ def _drive_endpoint(cfg, bus: Bus, trace: Trace):
 
 def run(cfg, *, stop, duration_s: float | None = None) -> int:
     name = cfg.ugv.name
-    with Bus(zenoh_settings(cfg, role="ugv"), deployment=cfg.deployment.name, node=name) as bus:
+    with realtime(cfg.realtime.priority, prog="ugv"), \
+            Bus(zenoh_settings(cfg, role="ugv"), deployment=cfg.deployment.name, node=name) as bus:
         keys = bus.keys
         trace = Trace(name)
         pub_state = bus.publisher(keys.ugv_state(name), UgvState)
