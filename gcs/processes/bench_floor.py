@@ -46,7 +46,7 @@ def _session(listen: str | None = None, connect: str | None = None):
     return zenoh.open(conf)
 
 
-def _pub(endpoint: str, out: pathlib.Path, seconds: float, rate_hz: float) -> None:
+def _pub(endpoint: str, out: pathlib.Path, seconds: float, rate_hz: float, rt) -> None:
     import zenoh
 
     from gcs.adapters import schemas
@@ -57,6 +57,7 @@ def _pub(endpoint: str, out: pathlib.Path, seconds: float, rate_hz: float) -> No
         pub = s.declare_publisher("floor/pose", priority=zenoh.Priority.DATA_HIGH, express=True,
                                   congestion_control=zenoh.CongestionControl.DROP)
         enc = zenoh.Encoding(MocapPose.encoding())
+        rt.start()  # as the stack's processes: set up, then the loop (and the session's threads) under it
         time.sleep(1.0)  # the session's link up before the first frame
         period_ns = int(1e9 / rate_hz)
         nxt = time.monotonic_ns()
@@ -87,7 +88,7 @@ def _until_stdin_closes() -> threading.Event:
     return done
 
 
-def _relay(endpoint: str, rx_port: int, deadline_ns: int) -> None:
+def _relay(endpoint: str, rx_port: int, deadline_ns: int, rt) -> None:
     os.environ.setdefault("MAVLINK20", "1")
     import zenoh
     from pymavlink.dialects.v20 import common as mavlink2
@@ -117,6 +118,7 @@ def _relay(endpoint: str, rx_port: int, deadline_ns: int) -> None:
     try:
         with _session(listen=endpoint) as s:
             s.declare_subscriber("floor/pose", zenoh.handlers.Callback(on_sample, indirect=False))
+            rt.start()
             print(_READY, flush=True)
             while time.monotonic_ns() < deadline_ns and not done.is_set():
                 wake.wait(0.05)
@@ -129,7 +131,7 @@ def _relay(endpoint: str, rx_port: int, deadline_ns: int) -> None:
         sock.close()
 
 
-def _rx(out: pathlib.Path, deadline_ns: int) -> None:
+def _rx(out: pathlib.Path, deadline_ns: int, rt) -> None:
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink.dialects.v20 import common as mavlink2
 
@@ -139,6 +141,7 @@ def _rx(out: pathlib.Path, deadline_ns: int) -> None:
     mav = mavlink2.MAVLink(None)
     got: list[tuple[int, int]] = []
     done = _until_stdin_closes()
+    rt.start()
     print(f"{_READY} {sock.getsockname()[1]}", flush=True)
     try:
         while time.monotonic_ns() < deadline_ns and not done.is_set():
@@ -253,17 +256,17 @@ def main(argv: list[str]) -> int:
     from gcs.processes.runtime import realtime
 
     role, priority, argv = argv[0], int(argv[1]), argv[1:]
-    with realtime(priority, prog=f"bench floor {role}"):
-        return _role(role, argv)
+    with realtime(priority, prog=f"bench floor {role}") as rt:
+        return _role(role, argv, rt)
 
 
-def _role(role: str, argv: list[str]) -> int:
+def _role(role: str, argv: list[str], rt) -> int:
     if role == "pub":
-        _pub(argv[1], pathlib.Path(argv[2]), float(argv[3]), float(argv[4]))
+        _pub(argv[1], pathlib.Path(argv[2]), float(argv[3]), float(argv[4]), rt)
     elif role == "relay":
-        _relay(argv[1], int(argv[2]), int(argv[3]))
+        _relay(argv[1], int(argv[2]), int(argv[3]), rt)
     elif role == "rx":
-        _rx(pathlib.Path(argv[1]), int(argv[2]))
+        _rx(pathlib.Path(argv[1]), int(argv[2]), rt)
     else:
         print(f"bench_floor: unknown role {role!r}", file=sys.stderr)
         return 2

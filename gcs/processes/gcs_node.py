@@ -30,11 +30,11 @@ from gcs.processes.runtime import (
     GIL_SWITCH_INTERVAL_S,
     CycleStats,
     FixedRateLoop,
+    Realtime,
     install_stop_signals,
     load_config_or_exit,
     normal_scheduling,
     ready,
-    realtime,
     viewer_overrides,
 )
 from gcs.adapters.schemas import GcsStatus, MocapPose
@@ -215,9 +215,9 @@ class Gcs:
         run_logs: list = []  # run.mcap (gcs.adapters.mcap_log), closed in the finally
         old_switch_s = sys.getswitchinterval()
         sys.setswitchinterval(min(old_switch_s, GIL_SWITCH_INTERVAL_S))
-        # Before the session and the links: their threads inherit the policy.
-        rt = realtime(cfg.realtime.priority, prog="tandem gcs")
-        scheduling = rt.__enter__()
+        # Made before the session and the links, started when they are up: their threads
+        # and the loop run under [realtime] priority, the setup does not.
+        rt = Realtime(cfg.realtime.priority, prog="tandem gcs")
         try:
             # With [mocap.source] backend = "motioncapture": tandem mocap-bridge as a
             # restarted child, inside the session it publishes to (stopped before it closes).
@@ -253,7 +253,9 @@ class Gcs:
                     loggers=run_logs,
                 )
                 if self.viewer_enabled:
-                    self._start_viewer(rec)
+                    with normal_scheduling():  # its import and its web server's threads
+                        self._start_viewer(rec)
+                scheduling = rt.start()
                 ready(f"gcs up: {len(links)} UAV link(s), run folder {self.out_dir}")
                 rec.event(time.monotonic(), "start", {"followers": list(links), "ugv": ugv, "scheduling": scheduling})
                 mission = self.station.mission
@@ -388,7 +390,7 @@ class Gcs:
                     rec.event(t, "stopped", {"reason": mission.shutdown_reason})
                 time.sleep(0.05)  # let the last commands leave before the sockets close
         finally:
-            rt.__exit__(None, None, None)
+            rt.restore()
             sys.setswitchinterval(old_switch_s)
             trace.close()
             for link in links.values():
@@ -529,8 +531,7 @@ class Gcs:
             from gcs.adapters.viewer import Viewer
         except ImportError:
             return
-        with normal_scheduling():  # the web server's threads never hold a core the loop waits for
-            self.viewer = Viewer(self.cfg, self.station)
+        self.viewer = Viewer(self.cfg, self.station)
         rec.event(time.monotonic(), "viewer", {"url": self.viewer.url})
         print(f"viewer: {self.viewer.url}", flush=True)
 

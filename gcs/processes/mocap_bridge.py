@@ -60,7 +60,7 @@ import msgspec
 
 from gcs.adapters.mocap_source import BadPose, RateBook, pose_to_enu
 from gcs.config import Config, MocapSource, save_config
-from gcs.processes.runtime import realtime
+from gcs.processes.runtime import Realtime, normal_child, realtime
 
 EXIT_NO_CONNECTION = 3
 EXIT_READER_LOST = 1
@@ -96,8 +96,9 @@ def _reported_latency_ns(mc) -> int | None:
         return None
 
 
-def _reader(fd: int, src: MocapSource, rigid: frozenset[str]) -> None:
-    """The forked reader: connect, then one message a frame; never returns."""
+def _reader(fd: int, src: MocapSource, rigid: frozenset[str], priority: int) -> None:
+    """The forked reader: connect, then one message a frame; never returns. Once
+    connected it reads under ``[realtime] priority`` (the bridge says so if refused)."""
     code = 0
     try:
         _die_with_parent(signal.SIGKILL)
@@ -111,6 +112,9 @@ def _reader(fd: int, src: MocapSource, rigid: frozenset[str]) -> None:
         if src.hostname:
             opts["hostname"] = src.hostname
         mc = motioncapture.connect(src.system, opts)
+        if priority > 0 and hasattr(os, "sched_setscheduler"):
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
         _send(fd, ["connected"])
         latency_ns = int(src.latency_s * 1e9)
         seq = 0
@@ -173,17 +177,17 @@ def run(cfg: Config, *, stop: threading.Event, duration_s: float | None = None) 
     exit status (module docstring)."""
     src = cfg.mocap.source
     vehicle_of = {rigid: vehicle for vehicle, rigid in src.bodies.items()}
-    with realtime(cfg.realtime.priority, prog="mocap-bridge"):  # the reader child inherits it
-        return _run(cfg, src, vehicle_of, stop, duration_s)
+    with realtime(cfg.realtime.priority, prog="mocap-bridge") as rt:
+        return _run(cfg, src, vehicle_of, stop, duration_s, rt)
 
 
 def _run(cfg: Config, src: MocapSource, vehicle_of: dict[str, str], stop: threading.Event,
-         duration_s: float | None) -> int:
+         duration_s: float | None, rt: Realtime) -> int:
     r_fd, w_fd = os.pipe()
     pid = os.fork()  # before any Zenoh thread exists in this process
     if pid == 0:
         os.close(r_fd)
-        _reader(w_fd, src, frozenset(vehicle_of))
+        _reader(w_fd, src, frozenset(vehicle_of), cfg.realtime.priority)
     os.close(w_fd)
     os.set_blocking(r_fd, False)
     t0 = time.monotonic_ns()
@@ -191,7 +195,7 @@ def _run(cfg: Config, src: MocapSource, vehicle_of: dict[str, str], stop: thread
     t_end = None if duration_s is None else t0 + int(duration_s * 1e9)
     print(f"mocap-bridge: connecting to {_where(src)} (connect_timeout_s {src.connect_timeout_s:g})", flush=True)
     try:
-        return _bridge(cfg, src, vehicle_of, _Frames(r_fd), stop, deadline_ns, t_end)
+        return _bridge(cfg, src, vehicle_of, _Frames(r_fd), stop, deadline_ns, t_end, rt)
     finally:
         _end_reader(pid)
         os.close(r_fd)
@@ -221,7 +225,7 @@ def frame_poses(bodies: list, vehicle_of: dict[str, str], up_axis: str, book: Ra
     return out
 
 
-def _bridge(cfg, src, vehicle_of, frames: _Frames, stop, deadline_ns, t_end) -> int:
+def _bridge(cfg, src, vehicle_of, frames: _Frames, stop, deadline_ns, t_end, rt: Realtime) -> int:
     from gcs.adapters.bus import Bus, zenoh_settings
     from gcs.adapters.schemas import MocapBridgeStatus, MocapPose
 
@@ -229,6 +233,7 @@ def _bridge(cfg, src, vehicle_of, frames: _Frames, stop, deadline_ns, t_end) -> 
     with Bus(zenoh_settings(cfg, role="mocap"), deployment=cfg.deployment.name, node="mocap-bridge") as bus:
         pubs = bus.frame_publisher({v: bus.keys.mocap_pose(v) for v in vehicles}, MocapPose)
         status_pub = bus.publisher(bus.keys.mocap_bridge_status(), MocapBridgeStatus)
+        rt.start()  # the session's threads too
         state, error = "connecting", ""
         book: RateBook | None = None
         seq_status = 0
@@ -379,7 +384,7 @@ class BridgeSupervisor:
                     return
                 self._proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                               env=dict(os.environ, PYTHONUNBUFFERED="1"),
-                                              preexec_fn=lambda: _die_with_parent(signal.SIGTERM),
+                                              preexec_fn=_bridge_child_setup,
                                               start_new_session=True)
             self.starts += 1
             t_start = time.monotonic()
@@ -395,6 +400,14 @@ class BridgeSupervisor:
                   flush=True)
             self._stop.wait(backoff)
             backoff = min(backoff * 2.0, self.backoff_max_s)
+
+
+def _bridge_child_setup() -> None:
+    """The bridge child, between fork and exec: it dies with the GCS, and starts on the
+    normal scheduler (the GCS's supervising thread runs under FIFO; the bridge takes
+    its own priority when its setup is done)."""
+    _die_with_parent(signal.SIGTERM)
+    normal_child()
 
 
 def _last_line(path: pathlib.Path) -> str:

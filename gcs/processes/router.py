@@ -26,7 +26,7 @@ import sys
 import threading
 
 from gcs.config import Config, config_from_dict, config_to_dict, save_config
-from gcs.processes.runtime import realtime
+from gcs.processes.runtime import Realtime, realtime
 
 
 def _connect_endpoint(listen: str) -> str:
@@ -93,11 +93,12 @@ def serve(cfg: Config, *, listen: list[str], out_dir: pathlib.Path, stop: thread
     out_dir.mkdir(parents=True, exist_ok=True)
     clients = client_config(cfg, listen, out_dir)
     path = save_config(clients, out_dir / "config.toml")
-    with realtime(cfg.realtime.priority, prog="tandem router"):  # Zenoh's threads inherit it
-        return _serve(clients, listen, path, stop, on_ready)
+    with realtime(cfg.realtime.priority, prog="tandem router") as rt:
+        return _serve(clients, listen, path, stop, on_ready, rt)
 
 
-def _serve(clients: Config, listen: list[str], path: pathlib.Path, stop: threading.Event, on_ready) -> int:
+def _serve(clients: Config, listen: list[str], path: pathlib.Path, stop: threading.Event, on_ready,
+           rt: Realtime) -> int:
     import zenoh
 
     from gcs.adapters.bus import router_settings
@@ -109,6 +110,7 @@ def _serve(clients: Config, listen: list[str], path: pathlib.Path, stop: threadi
         print(f"tandem router: cannot listen on {', '.join(listen)}: {exc}", file=sys.stderr, flush=True)
         return 2
     with session:
+        rt.start()  # Zenoh's threads route under it
         sec = clients.zenoh.security
         auth = "no authentication" if sec.mode == "none" else f"users checked against {sec.dictionary_file}"
         print(f"router up: listening on {', '.join(listen)} ({auth}); every process joins with --config {path}",

@@ -55,66 +55,119 @@ interleaved tandem-run pairs, 5 ms vs 0.5 ms (issue 12)."""
 
 
 _RT_POLICIES = (getattr(os, "SCHED_FIFO", -1), getattr(os, "SCHED_RR", -1))
+_KEPT_NORMAL: set[int] = set()
+"""Threads started under :func:`normal_scheduling`: :meth:`Realtime.start` leaves them."""
+
+
+def _tasks() -> set[int]:
+    """This process's threads (kernel tids); empty where there is no /proc."""
+    try:
+        return {int(t) for t in os.listdir("/proc/self/task")}
+    except OSError:
+        return set()
+
+
+class Realtime:
+    """``[realtime] priority`` for one process: the setup runs on the normal scheduler,
+    the control loop under ``SCHED_FIFO``, as ros2_control's controller manager takes
+    it for its update loop and PX4 on Linux runs its tasks. Create it on the main
+    thread before the Zenoh session and the links open; call :meth:`start` when the
+    setup is done (imports, sockets, sessions), right before the loop. Setup under FIFO
+    would hold a core for as long as an import takes (the viewer's: ~0.3 s of CPU).
+
+    Why FIFO at all: on one host the woken GCS, the simulated UAV and the mocap
+    otherwise wait behind whatever else the normal scheduler runs, and a few
+    microseconds of work wait hundreds (issue 12: interleaved traced runs, every
+    process of the stack under FIFO against none).
+
+    Refused (no root, no CAP_SYS_NICE, no rtprio limit) or not Linux: one line on
+    stderr and the normal scheduler; the process goes on. :meth:`restore` (on exit)
+    puts every thread it changed back, so a node run inside a test's process leaves
+    it as it was."""
+
+    def __init__(self, priority: int, *, prog: str) -> None:
+        self.priority, self.prog = priority, prog
+        self.outcome = "off" if priority <= 0 else "not started"
+        self._tid = threading.get_native_id()
+        self._before = _tasks()
+        self._changed: list[tuple[int, int, object]] = []
+
+    def start(self) -> str:
+        """FIFO for the calling thread and every thread this process started since
+        :class:`Realtime` was made (Zenoh's runtime, the MAVLink readers), but those
+        started under :func:`normal_scheduling` (the viewer's web server) and those
+        already running then (numpy's BLAS pool); threads they start from now on
+        inherit it. Returns what applies: ``"SCHED_FIFO <p>"``, ``"off"`` or
+        ``"refused"``."""
+        if self.priority <= 0 or self.outcome != "not started":
+            return self.outcome
+        if not hasattr(os, "sched_setscheduler"):
+            self._refused("no SCHED_FIFO on this platform")
+            return self.outcome
+        param = os.sched_param(self.priority)
+        for tid in [self._tid, *sorted(_tasks() - self._before - _KEPT_NORMAL - {self._tid})]:
+            try:
+                before = os.sched_getscheduler(tid), os.sched_getparam(tid)
+                os.sched_setscheduler(tid, os.SCHED_FIFO, param)
+            except OSError as exc:
+                if tid == self._tid:
+                    self._refused(f"SCHED_FIFO refused ({exc.strerror})")
+                    return self.outcome
+                continue  # a thread that ended in between
+            self._changed.append((tid, *before))
+        self.outcome = f"SCHED_FIFO {self.priority}"
+        return self.outcome
+
+    def _refused(self, why: str) -> None:
+        self.outcome = "refused"
+        print(f"{self.prog}: [realtime] priority = {self.priority}: {why}; running on the normal scheduler. "
+              f"Allow it with an rtprio limit (limits.conf: '@realtime - rtprio {self.priority}') or "
+              "CAP_SYS_NICE, or set [realtime] priority = 0", file=sys.stderr, flush=True)
+
+    def restore(self) -> None:
+        for tid, policy, param in reversed(self._changed):
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(tid, policy, param)
+        self._changed.clear()
 
 
 @contextlib.contextmanager
 def realtime(priority: int, *, prog: str):
-    """Run the block under ``SCHED_FIFO`` at ``priority`` (``[realtime] priority``), as
-    PX4 runs its tasks on Linux and ros2_control its update loop; 0 leaves the normal
-    scheduler. Enter it on the process's main thread before the Zenoh session, the
-    MAVLink readers and the loop start: threads inherit the policy of the thread that
-    starts them, so Zenoh's runtime and the readers run under it too. Threads already
-    running (numpy's BLAS pool) keep theirs.
-
-    Why: on one host the woken GCS, the simulated UAV and the mocap otherwise wait
-    behind whatever else the normal scheduler runs, and a few microseconds of work wait
-    hundreds (issue 12: three interleaved pairs, every process of the stack SCHED_FIFO
-    against none). A real lab's workstation and vehicle computers want the same.
-
-    Refused (no root, no CAP_SYS_NICE, no rtprio limit) or not Linux: one line on
-    stderr and the normal scheduler; the run goes on. Yields what applies:
-    ``"SCHED_FIFO <p>"``, ``"off"`` or ``"refused"``. The calling thread's policy
-    before is restored on exit, so a test that runs a node in its own process is left
-    as it was."""
-    if priority <= 0:
-        yield "off"
-        return
-    if not hasattr(os, "sched_setscheduler"):
-        print(f"{prog}: [realtime] priority = {priority}: no SCHED_FIFO on this platform; "
-              "running on the normal scheduler", file=sys.stderr, flush=True)
-        yield "refused"
-        return
-    before = os.sched_getscheduler(0), os.sched_getparam(0)
+    """A :class:`Realtime` for the block, restored when it ends however it ends."""
+    rt = Realtime(priority, prog=prog)
     try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except OSError as exc:
-        print(f"{prog}: [realtime] priority = {priority}: SCHED_FIFO refused ({exc.strerror}); running on "
-              f"the normal scheduler. Allow it with an rtprio limit (limits.conf: '@realtime - rtprio "
-              f"{priority}') or CAP_SYS_NICE, or set [realtime] priority = 0", file=sys.stderr, flush=True)
-        yield "refused"
-        return
-    try:
-        yield f"SCHED_FIFO {priority}"
+        yield rt
     finally:
-        with contextlib.suppress(OSError):
-            os.sched_setscheduler(0, *before)
+        rt.restore()
 
 
 @contextlib.contextmanager
 def normal_scheduling():
-    """Threads started inside the block get the normal scheduler, whatever the calling
-    thread runs under (the viewer's web server: it must never hold a core the control
-    loop is waiting for). The calling thread's policy is back on exit."""
-    if not hasattr(os, "sched_getscheduler") or os.sched_getscheduler(0) not in _RT_POLICIES:
-        yield
-        return
-    before = os.sched_getscheduler(0), os.sched_getparam(0)
-    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # lowering is always allowed
+    """Threads started inside the block stay on the normal scheduler (the viewer's web
+    server: it must never hold a core the control loop waits for, nor run as an
+    import under FIFO): the calling thread is lowered for the block when it runs under
+    FIFO, and a later :meth:`Realtime.start` leaves them out."""
+    before = _tasks()
+    lowered = None
+    if hasattr(os, "sched_getscheduler") and os.sched_getscheduler(0) in _RT_POLICIES:
+        lowered = os.sched_getscheduler(0), os.sched_getparam(0)
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))  # lowering is always allowed
     try:
         yield
     finally:
+        _KEPT_NORMAL.update(_tasks() - before - {threading.get_native_id()})
+        if lowered is not None:
+            with contextlib.suppress(OSError):
+                os.sched_setscheduler(0, *lowered)
+
+
+def normal_child() -> None:
+    """A ``preexec_fn`` part: the child process starts on the normal scheduler, whatever
+    the thread that spawned it runs under (its imports never run under FIFO; it takes
+    its own ``[realtime] priority`` when its setup is done)."""
+    if hasattr(os, "sched_setscheduler"):
         with contextlib.suppress(OSError):
-            os.sched_setscheduler(0, *before)
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
 class CycleStats:

@@ -78,3 +78,33 @@ def test_the_report_prints_the_floor_and_the_stack_over_it():
                                        over_floor_p50=1.5, over_floor_p99=2.0)
     line = next(x for x in format_report(doc).splitlines() if "floor" in x)
     assert "0.400" in line and "1.50x p50" in line and "2.00x p99" in line
+
+
+def test_the_stacks_scheduling_is_read_from_the_kernel_and_printed():
+    import subprocess
+    import sys
+
+    from helpers import fifo_allowed
+
+    from gcs.processes.bench import format_report
+    from gcs.processes.bench_stack import thread_scheduling
+
+    want = fifo_allowed()
+    code = ("import os, sys, time\n"
+            + ("os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(3))\n" if want else "")
+            + "print('up', flush=True)\nsys.stdin.read()\n")
+    p = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == "up"
+        got = thread_scheduling([p.pid, 2 ** 22 + 12345])  # a pid that is not there counts nothing
+    finally:
+        p.stdin.close()
+        p.wait(10)
+        p.stdout.close()
+    main = "SCHED_FIFO 3" if want else "SCHED_OTHER"
+    assert got.get(main, 0) >= 1, got
+    assert sum(got.values()) >= 1 and all(k.startswith("SCHED_") for k in got)
+    doc = _doc(1000.0, 1000.0)
+    doc["stack_scheduling"] = {"SCHED_FIFO 20": 40, "SCHED_OTHER": 9}
+    line = next(x for x in format_report(doc).splitlines() if "by policy" in x)
+    assert "SCHED_FIFO 20: 40" in line and "SCHED_OTHER: 9" in line

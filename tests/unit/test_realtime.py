@@ -1,5 +1,6 @@
-"""``[realtime] priority``: SCHED_FIFO for a process's control threads, inherited by the
-threads it starts, off for the viewer's, refused with one line and the run going on.
+"""``[realtime] priority``: the setup on the normal scheduler, then SCHED_FIFO for the
+loop and the threads the setup started, inherited by those started later, never for the
+viewer's or a spawned child's start, refused with one line and the run going on.
 The policy is real (the kernel's, read back per thread); each case runs in a thread of
 its own or a child process, so the test process's own policy is never left changed."""
 
@@ -13,7 +14,7 @@ import pytest
 from helpers import fifo_allowed
 
 from gcs.config import ConfigError, load_config
-from gcs.processes.runtime import normal_scheduling, realtime
+from gcs.processes.runtime import normal_child, normal_scheduling, realtime
 
 linux_only = pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="SCHED_FIFO is Linux's")
 
@@ -43,11 +44,38 @@ def _policy() -> tuple[int, int]:
     return os.sched_getscheduler(0), os.sched_getparam(0).sched_priority
 
 
+class _Probe(threading.Thread):
+    """A thread that reports its own policy when asked, then ends when told."""
+
+    def __init__(self) -> None:
+        super().__init__(daemon=True)
+        self.ask, self.answered, self.done = threading.Event(), threading.Event(), threading.Event()
+        self.policy = None
+
+    def run(self) -> None:
+        while not self.done.is_set():
+            if self.ask.wait(0.01):
+                self.ask.clear()
+                self.policy = _policy()
+                self.answered.set()
+
+    def read(self):
+        self.answered.clear()
+        self.ask.set()
+        assert self.answered.wait(5)
+        return self.policy
+
+    def end(self) -> None:
+        self.done.set()
+        self.join(5)
+
+
 @linux_only
 def test_priority_zero_leaves_the_normal_scheduler():
     def body():
         before = _policy()
-        with realtime(0, prog="t") as what:
+        with realtime(0, prog="t") as rt:
+            what = rt.start()
             inside = _policy()
         return before, what, inside
 
@@ -56,31 +84,46 @@ def test_priority_zero_leaves_the_normal_scheduler():
 
 
 @needs_fifo
-def test_fifo_is_inherited_by_threads_started_inside_and_undone_on_exit():
+def test_setup_runs_normal_then_start_takes_the_loop_and_the_threads_started_since():
     def body():
-        before = _policy()
         seen = {}
-        with realtime(7, prog="t") as what:
-            seen["caller"] = _policy()
-            child = threading.Thread(target=lambda: seen.__setitem__("child", _policy()))
-            child.start()
-            child.join()
+        old = _Probe()  # running before: numpy's BLAS pool stands for these
+        old.start()
+        with realtime(7, prog="t") as rt:
+            setup = _Probe()  # Zenoh's runtime, a MAVLink reader: started during the setup
+            setup.start()
+            seen["setup_before_start"] = setup.read()
+            seen["caller_before_start"] = _policy()
             with normal_scheduling():
-                viewer = threading.Thread(target=lambda: seen.__setitem__("viewer", _policy()))
+                viewer = _Probe()  # the web server, started during the setup too
                 viewer.start()
-                viewer.join()
+            seen["what"] = rt.start()
+            seen["caller"] = _policy()
+            seen["setup"], seen["viewer"], seen["old"] = setup.read(), viewer.read(), old.read()
+            later = _Probe()  # a thread the loop starts: inherits
+            later.start()
+            seen["later"] = later.read()
+            with normal_scheduling():
+                late_viewer = _Probe()
+                late_viewer.start()
                 seen["caller_while_normal"] = _policy()
+            seen["late_viewer"] = late_viewer.read()
             seen["caller_after_normal"] = _policy()
-        return before, what, seen, _policy()
+            seen["start_again"] = rt.start()
+        seen["caller_after"], seen["setup_after"] = _policy(), setup.read()
+        for t in (old, setup, viewer, later, late_viewer):
+            t.end()
+        return seen
 
-    before, what, seen, after = _in_thread(body)
-    assert what == "SCHED_FIFO 7"
-    assert seen["caller"] == (os.SCHED_FIFO, 7)
-    assert seen["child"] == (os.SCHED_FIFO, 7)  # Zenoh's runtime, the MAVLink readers
-    assert seen["viewer"] == (os.SCHED_OTHER, 0)  # the web server's threads
-    assert seen["caller_while_normal"] == (os.SCHED_OTHER, 0)
-    assert seen["caller_after_normal"] == (os.SCHED_FIFO, 7)
-    assert after == before == (os.SCHED_OTHER, 0)
+    seen = _in_thread(body)
+    fifo, normal = (os.SCHED_FIFO, 7), (os.SCHED_OTHER, 0)
+    assert seen["setup_before_start"] == seen["caller_before_start"] == normal  # the setup: normal
+    assert seen["what"] == seen["start_again"] == "SCHED_FIFO 7"
+    assert seen["caller"] == seen["setup"] == seen["later"] == fifo
+    assert seen["viewer"] == seen["late_viewer"] == normal
+    assert seen["old"] == normal
+    assert seen["caller_while_normal"] == normal and seen["caller_after_normal"] == fifo
+    assert seen["caller_after"] == seen["setup_after"] == normal  # restored on exit
 
 
 @linux_only
@@ -95,6 +138,24 @@ def test_normal_scheduling_outside_realtime_changes_nothing():
     assert before == inside == after
 
 
+@needs_fifo
+def test_a_child_spawned_from_a_fifo_thread_starts_normal_with_normal_child():
+    def body():
+        code = "import os; print(os.sched_getscheduler(0))"
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(3))
+        try:
+            plain = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+            reset = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
+                                   preexec_fn=normal_child)
+        finally:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+        return int(plain.stdout), int(reset.stdout)
+
+    plain, reset = _in_thread(body)
+    assert plain == os.SCHED_FIFO  # what fork does without it
+    assert reset == os.SCHED_OTHER
+
+
 @linux_only
 def test_refused_fifo_warns_once_and_the_process_goes_on():
     # A child without the right: RLIMIT_RTPRIO 0 and, when we are root, nobody's uid
@@ -106,8 +167,8 @@ def test_refused_fifo_warns_once_and_the_process_goes_on():
         if os.geteuid() == 0:
             os.setgid(65534)
             os.setuid(65534)
-        with realtime(20, prog="uav uav1") as what:
-            print(what, os.sched_getscheduler(0) == os.SCHED_OTHER, flush=True)
+        with realtime(20, prog="uav uav1") as rt:
+            print(rt.start(), os.sched_getscheduler(0) == os.SCHED_OTHER, flush=True)
         print("went on", flush=True)
     """)
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,

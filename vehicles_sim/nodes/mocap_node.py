@@ -82,7 +82,7 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
     model = MocapModel(mocap_params(cfg), rng=np.random.default_rng(cfg.sim.seed + 7919))
     period_ns = int(round(1e9 / cfg.mocap.rate_hz))
     trace = Trace("mocap")
-    with realtime(cfg.realtime.priority, prog="mocap"), \
+    with realtime(cfg.realtime.priority, prog="mocap") as rt, \
             Bus(zenoh_settings(cfg, role="mocap"), deployment=cfg.deployment.name, node="mocap") as bus:
         keys = bus.keys
         sub = bus.subscribe(keys.truth_all(), Truth, depth=64)
@@ -98,6 +98,7 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
         pending: list[tuple[int, int, list[MocapSample]]] = []
         frame = 0
         next_frame = time.monotonic_ns()
+        rt.start()
         ready(f"mocap up: {len(bodies)} bodies at {cfg.mocap.rate_hz:g} Hz")
         t_end = None if duration_s is None else time.monotonic() + duration_s
         while not stop.is_set() and (t_end is None or time.monotonic() < t_end):

@@ -166,8 +166,8 @@ class UavNode:
 
     def run(self, stop, *, duration_s: float | None = None) -> int:
         cfg = self.cfg
-        # The policy first: the server's reader and Zenoh's threads inherit it.
-        with realtime(cfg.realtime.priority, prog=f"uav {self.name}"), MavlinkServer(
+        # Made before the server and the session, started once they are up (their threads too).
+        with realtime(cfg.realtime.priority, prog=f"uav {self.name}") as rt, MavlinkServer(
             self.host,
             self.port,
             sysid=self.sysid,
@@ -179,6 +179,7 @@ class UavNode:
             self.server = server
             truth_pub = bus.publisher(bus.keys.truth(self.name), Truth)
             host, port = server.address
+            rt.start()
             ready(f"uav {self.name} sysid {self.sysid} mavlink udp:{host}:{port}"
                   + ("" if self.flavour == "px4" else f" autopilot {self.flavour}"))
             self._loop(server, truth_pub, stop, duration_s)

@@ -296,7 +296,7 @@ def _drive_endpoint(cfg, bus: Bus, trace: Trace):
 
 def run(cfg, *, stop, duration_s: float | None = None) -> int:
     name = cfg.ugv.name
-    with realtime(cfg.realtime.priority, prog="ugv"), \
+    with realtime(cfg.realtime.priority, prog="ugv") as rt, \
             Bus(zenoh_settings(cfg, role="ugv"), deployment=cfg.deployment.name, node=name) as bus:
         keys = bus.keys
         trace = Trace(name)
@@ -307,6 +307,7 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
             loop = FixedRateLoop(cfg.rates.ugv_hz)
             node = SimUgv(cfg, now_ns=time.monotonic_ns())
             state_every = max(1, round(cfg.rates.ugv_hz / cfg.sim.ugv.state_hz))
+            rt.start()
             ready(f"ugv {name} up ({cfg.ugv.link} link)")
             t_end = None if duration_s is None else time.monotonic() + duration_s
             seq = 0
