@@ -89,7 +89,7 @@ def cmd_gcs(args: argparse.Namespace) -> int:
 def cmd_run(args: argparse.Namespace) -> int:
     from gcs.processes.launcher import print_metrics, run_stack
     from gcs.adapters.recorder import default_run_dir
-    from gcs.processes.runtime import install_stop_signals
+    from gcs.processes.runtime import install_stop_signals, realtime
 
     cfg = load_config(args.config, overrides=viewer_overrides(args))
     injector = None
@@ -99,9 +99,13 @@ def cmd_run(args: argparse.Namespace) -> int:
         injector = Injector([parse_fault(spec, cfg) for spec in args.inject])  # ConfigError: exit 2
     out = args.out or default_run_dir()
     try:
-        rc = run_stack(cfg, out_dir=out, duration_s=args.duration, viewer=not args.no_viewer,
-                       stop=install_stop_signals(), on_poll=injector, announce=not args.json,
-                       keep_viewer_port=args.viewer_port is not None)
+        # This process is the run's Zenoh hub (the watcher's session): the vehicles' truth
+        # reaches the simulated mocap through it, so it takes [realtime] priority too, once
+        # its children are up (they start on the normal scheduler and take their own).
+        with realtime(cfg.realtime.priority, prog="tandem run") as rt:
+            rc = run_stack(cfg, out_dir=out, duration_s=args.duration, viewer=not args.no_viewer,
+                           stop=install_stop_signals(), on_poll=injector, announce=not args.json,
+                           keep_viewer_port=args.viewer_port is not None, on_started=lambda stack: rt.start())
     finally:
         if injector is not None:
             injector.close()

@@ -217,6 +217,7 @@ def run_traced(cfg: Config, *, viewer: bool, duration_s: float | None = None, mc
         else:
             os.environ["TANDEM_MCAP"] = old_mcap
     if scheduling is not None:
+        scheduling.clear()  # this run's, not merged with an earlier one's
         scheduling.update(sampler.scheduling)
     if rc != 0:
         raise RuntimeError(f"tandem run exited {rc}; see {tmp / 'run' / 'logs'}")
@@ -290,7 +291,7 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
             "stages": {k: {"p50": float(np.percentile(v, 50)), "p99": float(np.percentile(v, 99)), "samples": len(v)}
                        for k, v in stages.items() if v},
         },
-        # What the stack's threads ran under ([realtime] priority), from the kernel.
+        # What the last traced run's threads ran under ([realtime] priority), from the kernel.
         "stack_scheduling": scheduling,
         "stack_cpu_percent": {
             "no_viewer": statistics.median(cpu_nv),

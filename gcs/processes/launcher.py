@@ -37,6 +37,7 @@ from collections.abc import Sequence
 
 from gcs.adapters.zenoh_security import provision_run_credentials, socket_folder_removed
 from gcs.config import Config, config_from_dict, config_to_dict, save_config
+from gcs.processes.runtime import normal_child
 
 _PR_SET_PDEATHSIG = 1
 _STOP_GRACE_S = 5.0
@@ -83,6 +84,7 @@ def _die_with_parent() -> None:
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(_PR_SET_PDEATHSIG, signal.SIGTERM)
     except OSError:
         pass
+    normal_child()  # its imports and setup never under FIFO; it takes its own [realtime]
 
 
 class Child:

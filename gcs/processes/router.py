@@ -110,13 +110,13 @@ def _serve(clients: Config, listen: list[str], path: pathlib.Path, stop: threadi
         print(f"tandem router: cannot listen on {', '.join(listen)}: {exc}", file=sys.stderr, flush=True)
         return 2
     with session:
-        rt.start()  # Zenoh's threads route under it
         sec = clients.zenoh.security
         auth = "no authentication" if sec.mode == "none" else f"users checked against {sec.dictionary_file}"
         print(f"router up: listening on {', '.join(listen)} ({auth}); every process joins with --config {path}",
               flush=True)
         if on_ready is not None:
             on_ready(clients, path)
+        rt.start()  # Zenoh's threads route under it; the waiting thread only waits
         stop.wait()
     print("router: stopped", flush=True)
     return 0

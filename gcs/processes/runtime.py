@@ -93,12 +93,12 @@ class Realtime:
         self._changed: list[tuple[int, int, object]] = []
 
     def start(self) -> str:
-        """FIFO for the calling thread and every thread this process started since
-        :class:`Realtime` was made (Zenoh's runtime, the MAVLink readers), but those
-        started under :func:`normal_scheduling` (the viewer's web server) and those
-        already running then (numpy's BLAS pool); threads they start from now on
-        inherit it. Returns what applies: ``"SCHED_FIFO <p>"``, ``"off"`` or
-        ``"refused"``."""
+        """FIFO for the thread that made this object (the process's main thread: the
+        loop) and every thread this process started since (Zenoh's runtime, the MAVLink
+        readers), but those started under :func:`normal_scheduling` (the viewer's web
+        server) and those already running then (numpy's BLAS pool); threads they start
+        from now on inherit it. Returns what applies: ``"SCHED_FIFO <p>"``, ``"off"``
+        or ``"refused"``. Call it once the setup is done; again, it does nothing."""
         if self.priority <= 0 or self.outcome != "not started":
             return self.outcome
         if not hasattr(os, "sched_setscheduler"):
@@ -125,6 +125,9 @@ class Realtime:
               "CAP_SYS_NICE, or set [realtime] priority = 0", file=sys.stderr, flush=True)
 
     def restore(self) -> None:
+        """Every thread :meth:`start` changed back to its policy before (a thread that
+        inherited FIFO later is the process's own: it ends with the process, or with
+        the session or link that started it)."""
         for tid, policy, param in reversed(self._changed):
             with contextlib.suppress(OSError):
                 os.sched_setscheduler(tid, policy, param)
@@ -141,13 +144,19 @@ def realtime(priority: int, *, prog: str):
         rt.restore()
 
 
+def _python_threads() -> set[int]:
+    return {t.native_id for t in threading.enumerate() if t.native_id is not None}
+
+
 @contextlib.contextmanager
 def normal_scheduling():
-    """Threads started inside the block stay on the normal scheduler (the viewer's web
-    server: it must never hold a core the control loop waits for, nor run as an
-    import under FIFO): the calling thread is lowered for the block when it runs under
-    FIFO, and a later :meth:`Realtime.start` leaves them out."""
-    before = _tasks()
+    """The Python threads started inside the block stay on the normal scheduler (the
+    viewer's web server: it must never hold a core the control loop waits for, nor run
+    as an import under FIFO): the calling thread is lowered for the block when it runs
+    under FIFO, and a later :meth:`Realtime.start` leaves them out. Only Python
+    threads: a native one that appears meanwhile (Zenoh starts its receive threads
+    when a link comes up, whenever that is) is not the block's, and start() takes it."""
+    before = _python_threads()
     lowered = None
     if hasattr(os, "sched_getscheduler") and os.sched_getscheduler(0) in _RT_POLICIES:
         lowered = os.sched_getscheduler(0), os.sched_getparam(0)
@@ -155,7 +164,7 @@ def normal_scheduling():
     try:
         yield
     finally:
-        _KEPT_NORMAL.update(_tasks() - before - {threading.get_native_id()})
+        _KEPT_NORMAL.update(_python_threads() - before - {threading.get_native_id()})
         if lowered is not None:
             with contextlib.suppress(OSError):
                 os.sched_setscheduler(0, *lowered)

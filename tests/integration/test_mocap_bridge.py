@@ -157,7 +157,8 @@ def test_a_server_that_never_answers_is_one_clear_error(write_config, tmp_path, 
     assert "connecting to optitrack at 127.0.0.1" in first
     assert srv.requests and srv.requests[0] == 0  # it did ask
     assert p.returncode == 3
-    lines = [ln for ln in err.splitlines() if ln.strip()]
+    # A user who may not take SCHED_FIFO also gets the one [realtime] line (runtime.Realtime).
+    lines = [ln for ln in err.splitlines() if ln.strip() and "[realtime] priority" not in ln]
     assert len(lines) == 1 and "Traceback" not in err, err
     assert "optitrack" in lines[0] and "127.0.0.1" in lines[0] and "1.5 s" in lines[0], lines[0]
     assert 1.4 <= t_exit - t_connect <= 1.5 + 2.0, (t_connect - t_spawn, t_exit - t_connect)

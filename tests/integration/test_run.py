@@ -1,5 +1,6 @@
 """`tandem run --no-viewer` end to end: real processes, real Zenoh and MAVLink on loopback."""
 
+import contextlib
 import json
 import os
 import pathlib
@@ -79,29 +80,44 @@ def test_run_completes_within_bounds_and_near_simulate(tmp_path, reaper):
     assert processes_mentioning(str(out)) == []
 
 
+def _threads(pid: int) -> list[tuple[str, int, int]]:
+    """(name, policy, priority) of each thread of a process (one that ends meanwhile is skipped)."""
+    out = []
+    for t in pathlib.Path(f"/proc/{pid}/task").iterdir():
+        try:
+            name = (t / "comm").read_text().strip()
+            out.append((name, os.sched_getscheduler(int(t.name)), os.sched_getparam(int(t.name)).sched_priority))
+        except (OSError, ProcessLookupError):
+            continue
+    return out
+
+
 @pytest.mark.skipif(not fifo_allowed(), reason="this user may not take SCHED_FIFO")
-def test_every_child_of_a_run_takes_the_realtime_policy_and_the_launcher_does_not(tmp_path, reaper):
+def test_every_process_of_a_run_and_its_zenoh_threads_take_the_realtime_policy(tmp_path, reaper):
     out = tmp_path / "rt"
     p = tandem("run", "--no-viewer", "--out", str(out))
     reaper(p)
     _wait_gcs_up(p, out)
+    time.sleep(1.0)  # the launcher takes it once every child is up
     want = load_config().realtime.priority
-    policies = {}
+    seen = {}
     for pid in processes_mentioning(str(out)):
         cmd = pathlib.Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
         role = next((r for r in ("vehicles_sim ugv", "vehicles_sim mocap", "vehicles_sim uav", "gcs.cli gcs",
                                  "gcs.cli run") if r in cmd), cmd)
-        # The process's main thread, and how many of its threads run under FIFO.
-        tids = [int(t.name) for t in pathlib.Path(f"/proc/{pid}/task").iterdir()]
-        fifo = sum(1 for t in tids if os.sched_getscheduler(t) == os.SCHED_FIFO)
-        policies[role] = (os.sched_getscheduler(pid), os.sched_getparam(pid).sched_priority, fifo)
+        with contextlib.suppress(ProcessLookupError):
+            seen[role] = ((os.sched_getscheduler(pid), os.sched_getparam(pid).sched_priority), _threads(pid))
     p.send_signal(signal.SIGINT)
     p.communicate(timeout=30)
-    for role in ("vehicles_sim ugv", "vehicles_sim mocap", "vehicles_sim uav", "gcs.cli gcs"):
-        policy, prio, fifo = policies[role]
-        assert (policy, prio) == (os.SCHED_FIFO, want), (role, policies)
-        assert fifo >= 4, (role, policies)  # Zenoh's runtime threads inherited it
-    assert policies["gcs.cli run"][:2] == (os.SCHED_OTHER, 0)  # the launcher (and pytest) never
+    fifo = (os.SCHED_FIFO, want)
+    for role in ("vehicles_sim ugv", "vehicles_sim mocap", "vehicles_sim uav", "gcs.cli gcs", "gcs.cli run"):
+        main, threads = seen[role]
+        assert main == fifo, (role, seen[role])  # the loop
+        # Zenoh's receive, transmit and network threads (zenoh-runtime's names): the
+        # GCS's woken by the mocap's poses, the launcher's routing the vehicles' truth.
+        zenoh = [(n, pol, pr) for n, pol, pr in threads if n.split("-")[0] in ("rx", "tx", "net")]
+        assert zenoh and all((pol, pr) == fifo for _, pol, pr in zenoh), (role, threads)
+    assert os.sched_getscheduler(0) == os.SCHED_OTHER  # the test's own process never
     start = next(json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()
                  if json.loads(line)["kind"] == "start")
     assert start["scheduling"] == f"SCHED_FIFO {want}"

@@ -345,6 +345,7 @@ def run(cfg, *, stop, duration_s: float | None = None) -> int:
                         )
                     )
         finally:
+            rt.restore()  # the trace's write and the closes are not the loop's
             drive.close()
             trace.close()
     return 0
