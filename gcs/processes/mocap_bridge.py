@@ -96,9 +96,11 @@ def _reported_latency_ns(mc) -> int | None:
         return None
 
 
-def _reader(fd: int, src: MocapSource, rigid: frozenset[str], priority: int) -> None:
-    """The forked reader: connect, then one message a frame; never returns. Once
-    connected it reads under ``[realtime] priority`` (the bridge says so if refused)."""
+def _reader(fd: int, src: MocapSource, rigid: frozenset[str]) -> None:
+    """The forked reader: connect, then one message a frame; never returns. It stays
+    on the normal scheduler (forked before the bridge takes ``[realtime]``): how each
+    vendor's SDK waits for a frame is not ours to vouch for, and one that polls would
+    hold a core under FIFO."""
     code = 0
     try:
         _die_with_parent(signal.SIGKILL)
@@ -112,9 +114,6 @@ def _reader(fd: int, src: MocapSource, rigid: frozenset[str], priority: int) -> 
         if src.hostname:
             opts["hostname"] = src.hostname
         mc = motioncapture.connect(src.system, opts)
-        if priority > 0 and hasattr(os, "sched_setscheduler"):
-            with contextlib.suppress(OSError):
-                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
         _send(fd, ["connected"])
         latency_ns = int(src.latency_s * 1e9)
         seq = 0
@@ -187,7 +186,7 @@ def _run(cfg: Config, src: MocapSource, vehicle_of: dict[str, str], stop: thread
     pid = os.fork()  # before any Zenoh thread exists in this process
     if pid == 0:
         os.close(r_fd)
-        _reader(w_fd, src, frozenset(vehicle_of), cfg.realtime.priority)
+        _reader(w_fd, src, frozenset(vehicle_of))
     os.close(w_fd)
     os.set_blocking(r_fd, False)
     t0 = time.monotonic_ns()

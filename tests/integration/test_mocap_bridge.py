@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import pathlib
 import signal
 import subprocess
@@ -19,7 +20,7 @@ import time
 
 import pytest
 
-from helpers import processes_mentioning, tandem, wait_until
+from helpers import fifo_allowed, processes_mentioning, tandem, wait_until
 from natnet_server import NatNetServer
 
 from gcs.adapters.bus import Bus, zenoh_settings
@@ -89,6 +90,7 @@ def test_mock_system_into_the_gcs_fused_poses(write_config, tmp_path, reaper):
             return [s for s in status if s.state == "connected" and s.frames > 240]
 
         wait_until(connected_status, 60, "a bridge status, connected, after 2 s of frames")
+        policies = _bridge_policies(run_dir) if fifo_allowed() else None
     out, err = p.communicate(timeout=90)
     assert p.returncode == 1, (out, err)  # --duration in preflight: a safe stop, not completed
     s = [s for s in status if s.state == "connected"][-1]
@@ -109,6 +111,24 @@ def test_mock_system_into_the_gcs_fused_poses(write_config, tmp_path, reaper):
     assert_fused_at(run_dir, {"ugv1": (1.0, -0.5, 0.05, yaw_car), "uav1": (-0.5, 1.2, 0.8, yaw_drone)})
     assert "mocap-bridge up: mock" in (run_dir / "logs" / "mocap-bridge.log").read_text()
     assert processes_mentioning(str(tmp_path)) == []
+    if policies is not None:
+        # The bridge's loop under [realtime]; its forked reader (the vendor's SDK) normal.
+        assert policies == {"bridge": (os.SCHED_FIFO, cfg.realtime.priority), "reader": (os.SCHED_OTHER, 0)}
+
+
+def _bridge_policies(run_dir: pathlib.Path) -> dict:
+    """(policy, priority) of the GCS's mocap bridge and of its forked reader (the same
+    command line; the reader's parent is the bridge)."""
+    procs = {}
+    for pid in processes_mentioning(str(run_dir)):
+        cmd = pathlib.Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        if "mocap-bridge" in cmd:
+            ppid = int(pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[1])
+            procs[pid] = ppid
+    (reader,) = [pid for pid, ppid in procs.items() if ppid in procs]
+    (bridge,) = [pid for pid in procs if pid != reader]
+    return {role: (os.sched_getscheduler(pid), os.sched_getparam(pid).sched_priority)
+            for role, pid in (("bridge", bridge), ("reader", reader))}
 
 
 def test_optitrack_y_up_natnet_into_the_gcs_fused_poses(write_config, tmp_path, reaper):
