@@ -44,6 +44,27 @@ def processes_mentioning(text: str) -> list[int]:
     return found
 
 
+def cpu_latency_writable() -> bool:
+    """Whether this process may hold a PM QoS CPU latency request (``/dev/cpu_dma_latency``,
+    what ``[realtime] cpu_dma_latency_us`` needs: root)."""
+    import os
+
+    return os.access("/dev/cpu_dma_latency", os.W_OK)
+
+
+def holds_cpu_latency(pid: int) -> bool:
+    """Whether a process has ``/dev/cpu_dma_latency`` open (its request lives as long)."""
+    import pathlib
+
+    for fd in pathlib.Path(f"/proc/{pid}/fd").iterdir():
+        try:
+            if fd.readlink() == pathlib.Path("/dev/cpu_dma_latency"):
+                return True
+        except OSError:
+            continue
+    return False
+
+
 def fifo_allowed() -> bool:
     """Whether this process may take SCHED_FIFO (root, CAP_SYS_NICE or an rtprio limit),
     tried on a throwaway thread: what ``[realtime] priority`` needs."""

@@ -49,6 +49,15 @@ class Realtime(_S):
     PREEMPT_RT kernel: a loop above them can starve the network card it talks through.
     Needs root, CAP_SYS_NICE or an rtprio limit; without, a warning and the normal
     scheduler (:func:`gcs.processes.runtime.realtime`)."""
+    cpu_dma_latency_us: Annotated[int, msgspec.Meta(ge=-1, le=1_000_000)] = 0
+    """The CPU wake-up latency (µs) the GCS asks of the host's idle states while its
+    loop runs, through Linux's PM QoS file ``/dev/cpu_dma_latency``, as cyclictest does
+    by default and tuned's latency-performance profile: an idle core then stays in a
+    shallow state (0: polls) instead of a deep one whose exit every woken thread of the
+    control path waits for. Released when the GCS stops (the kernel drops it when the
+    file closes, also if the process dies). The price is power: idle cores stay awake
+    for the run. -1 = leave the host's setting. Needs write access to the file (root);
+    without, a warning and the host's setting."""
 
 
 # Consecutive waypoints closer than this are one point (the path's heading is undefined).

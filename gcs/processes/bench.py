@@ -205,6 +205,9 @@ def format_report(doc: dict) -> str:
         sched = doc.get("stack_scheduling")
         if sched:
             lines.append(f"{'  stack threads by policy':<32}  " + ", ".join(f"{k}: {n}" for k, n in sched.items()))
+        lat = doc.get("host_cpu_latency_us")
+        if lat is not None:
+            lines.append(f"{'  host CPU latency limit':<32}  {lat} us (PM QoS; [realtime] cpu_dma_latency_us, held by the GCS)")
         by = doc["mocap_to_setpoint_ms"].get("by_vehicle", {})
         for k, d in by.items():
             lines.append(f"{'mocap_to_setpoint_ms ' + k:<32}{d['p50']:>12.3f}  p50, p99 {d['p99']:.3f} ms ({d['samples']} samples)")

@@ -13,7 +13,7 @@ it right before each traced stack run, so both see the same machine, and reports
 first UAV's latency over it (issue 12: on this shared 2-vCPU VM the same chain
 measured p50 0.42-1.17 ms from one minute to the next).
 
-``python -m gcs.processes.bench_floor {pub,relay,rx} PRIORITY ...`` are the three roles;
+``python -m gcs.processes.bench_floor {pub,relay,rx} PRIORITY CPU_DMA_LATENCY_US ...`` are the three roles;
 :func:`floor_chain` runs them and joins their stamps (one host clock,
 ``time.monotonic_ns``).
 """
@@ -189,12 +189,15 @@ def _ready_line(proc: subprocess.Popen, timeout_s: float) -> str:
     return box[0]
 
 
-def floor_chain(seconds: float = 10.0, *, rate_hz: float = 120.0, realtime_priority: int = 0) -> dict:
+def floor_chain(seconds: float = 10.0, *, rate_hz: float = 120.0, realtime_priority: int = 0,
+                cpu_dma_latency_us: int = -1) -> dict:
     """Run the three-process chain for ``seconds``; p50/p99 (ms) and samples of mocap
     publish -> the setpoint's datagram read by the receiver, the first second left out
     (links warming up). ``realtime_priority``: each role under SCHED_FIFO at it, as the
-    stack's processes run under ``[realtime] priority`` (0: the normal scheduler), so
-    that the floor and the stack are scheduled alike.
+    stack's processes run under ``[realtime] priority`` (0: the normal scheduler), and
+    the relay, the GCS's stand-in, holds ``cpu_dma_latency_us`` as the GCS holds
+    ``[realtime] cpu_dma_latency_us`` (-1: not), so that the floor and the stack run
+    alike.
     RuntimeError when a role fails or times out, or fewer than 90 % of those frames
     came through."""
     import numpy as np
@@ -210,8 +213,9 @@ def floor_chain(seconds: float = 10.0, *, rate_hz: float = 120.0, realtime_prior
     procs: list[subprocess.Popen] = []
 
     def spawn(*args: str) -> subprocess.Popen:
-        p = subprocess.Popen([*py, args[0], str(realtime_priority), *args[1:]], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                             text=True)
+        latency = cpu_dma_latency_us if args[0] == "relay" else -1
+        p = subprocess.Popen([*py, args[0], str(realtime_priority), str(latency), *args[1:]], stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         procs.append(p)
         return p
 
@@ -255,8 +259,8 @@ def floor_chain(seconds: float = 10.0, *, rate_hz: float = 120.0, realtime_prior
 def main(argv: list[str]) -> int:
     from gcs.processes.runtime import realtime
 
-    role, priority, argv = argv[0], int(argv[1]), argv[1:]
-    with realtime(priority, prog=f"bench floor {role}") as rt:
+    role, priority, latency, argv = argv[0], int(argv[1]), int(argv[2]), argv[2:]
+    with realtime(priority, prog=f"bench floor {role}", cpu_dma_latency_us=latency) as rt:
         return _role(role, argv, rt)
 
 

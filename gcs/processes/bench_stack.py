@@ -31,6 +31,7 @@ import numpy as np
 from gcs.config import Config
 from gcs.processes.bench_floor import floor_chain
 from gcs.processes.launcher import run_stack
+from gcs.processes.runtime import cpu_latency_limit_us
 from gcs.adapters.trace import ENV as TRACE_ENV
 from gcs.adapters.trace import load as load_trace
 
@@ -83,11 +84,14 @@ class CpuSampler:
         self._t0 = self._t1 = 0.0
         self.scheduling: dict[str, int] = {}
         """Threads per policy of the sampled processes but this one, when it started."""
+        self.cpu_latency_us: int | None = None
+        """The host's PM QoS CPU latency limit when it started (:func:`cpu_latency_limit_us`)."""
         self._thread = threading.Thread(target=self._run, name="cpu-sampler", daemon=True)
 
     def start(self) -> None:
         self._t0 = time.monotonic()
         self.scheduling = thread_scheduling(self.pids - {os.getpid()})
+        self.cpu_latency_us = cpu_latency_limit_us()
         self._thread.start()
 
     def _sample(self) -> None:
@@ -184,9 +188,11 @@ def stages_ms(trace: dict[str, list[list]], *, uav: str) -> dict[str, list[float
 
 
 def run_traced(cfg: Config, *, viewer: bool, duration_s: float | None = None, mcap: bool = True,
-               scheduling: dict | None = None) -> tuple[float, dict, pathlib.Path]:
+               scheduling: dict | None = None, host: dict | None = None) -> tuple[float, dict, pathlib.Path]:
     """One ``tandem run`` with tracing; returns (stack CPU %, trace, run folder), and
-    fills ``scheduling`` with the stack's threads per policy (:func:`thread_scheduling`).
+    fills ``scheduling`` with the stack's threads per policy (:func:`thread_scheduling`)
+    and ``host["cpu_latency_us"]`` with the host's CPU latency limit while it ran (the
+    GCS holds ``[realtime] cpu_dma_latency_us``; None: unreadable).
     ``mcap=False`` runs it with ``TANDEM_MCAP=0`` (no run.mcap: the recording's cost).
     The run folder is in a temp folder of its own: :func:`discard` it when read (a
     failed run's is kept, named in the error)."""
@@ -219,6 +225,8 @@ def run_traced(cfg: Config, *, viewer: bool, duration_s: float | None = None, mc
     if scheduling is not None:
         scheduling.clear()  # this run's, not merged with an earlier one's
         scheduling.update(sampler.scheduling)
+    if host is not None:
+        host["cpu_latency_us"] = sampler.cpu_latency_us
     if rc != 0:
         raise RuntimeError(f"tandem run exited {rc}; see {tmp / 'run' / 'logs'}")
     return cpu, load_trace(trace_dir), tmp / "run"
@@ -238,15 +246,17 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
     stages: dict[str, list[float]] = {}
     floors: list[dict] = []
     scheduling: dict[str, int] = {}
+    host: dict = {}
     uavs = [f.name for f in cfg.team.followers]
     for _ in range(runs):
         try:
             floors.append(floor_chain(10.0 if quick else 20.0, rate_hz=cfg.mocap.rate_hz,
-                                      realtime_priority=cfg.realtime.priority))
+                                      realtime_priority=cfg.realtime.priority,
+                                      cpu_dma_latency_us=cfg.realtime.cpu_dma_latency_us))
         except RuntimeError as exc:  # a broken floor loses its own figure, not the bench's
             print(f"tandem bench: {exc}", file=sys.stderr, flush=True)
             floors.append({"p50": math.nan, "p99": math.nan, "samples": 0})
-        cpu, trace, run = run_traced(cfg, viewer=False, scheduling=scheduling)
+        cpu, trace, run = run_traced(cfg, viewer=False, scheduling=scheduling, host=host)
         cpu_nv.append(cpu)
         loop_nv.append(_gcs_loop(run))
         discard(run)
@@ -293,6 +303,9 @@ def bench_stack(cfg: Config, *, quick: bool = False) -> dict:
         },
         # What the last traced run's threads ran under ([realtime] priority), from the kernel.
         "stack_scheduling": scheduling,
+        # The host's CPU wake-up latency limit (PM QoS) during that run, from the kernel:
+        # [realtime] cpu_dma_latency_us, which the GCS holds (2000000000: no request).
+        "host_cpu_latency_us": host.get("cpu_latency_us"),
         "stack_cpu_percent": {
             "no_viewer": statistics.median(cpu_nv),
             "viewer": statistics.median(cpu_v) if cpu_v else float("nan"),

@@ -217,7 +217,7 @@ class Gcs:
         sys.setswitchinterval(min(old_switch_s, GIL_SWITCH_INTERVAL_S))
         # Made before the session and the links, started when they are up: their threads
         # and the loop run under [realtime] priority, the setup does not.
-        rt = Realtime(cfg.realtime.priority, prog="tandem gcs")
+        rt = Realtime(cfg.realtime.priority, prog="tandem gcs", cpu_dma_latency_us=cfg.realtime.cpu_dma_latency_us)
         try:
             # With [mocap.source] backend = "motioncapture": tandem mocap-bridge as a
             # restarted child, inside the session it publishes to (stopped before it closes).
@@ -257,7 +257,8 @@ class Gcs:
                         self._start_viewer(rec)
                 scheduling = rt.start()
                 ready(f"gcs up: {len(links)} UAV link(s), run folder {self.out_dir}")
-                rec.event(time.monotonic(), "start", {"followers": list(links), "ugv": ugv, "scheduling": scheduling})
+                rec.event(time.monotonic(), "start", {"followers": list(links), "ugv": ugv, "scheduling": scheduling,
+                                                      "cpu_dma_latency": rt.cpu_latency.outcome})
                 mission = self.station.mission
                 # Decimated by time: mocap-triggered cycles run at the mocap rate, not gcs_hz.
                 status_period_ns, last_status_ns = int(1e9 / _STATUS_HZ), 0

@@ -85,12 +85,15 @@ class Realtime:
     puts every thread it changed back, so a node run inside a test's process leaves
     it as it was."""
 
-    def __init__(self, priority: int, *, prog: str) -> None:
+    def __init__(self, priority: int, *, prog: str, cpu_dma_latency_us: int = -1) -> None:
         self.priority, self.prog = priority, prog
         self.outcome = "off" if priority <= 0 else "not started"
         self._tid = threading.get_native_id()
         self._before = _tasks()
         self._changed: list[tuple[int, int, object]] = []
+        self.cpu_latency = CpuLatency(cpu_dma_latency_us, prog=prog)
+        """``[realtime] cpu_dma_latency_us``, held by :meth:`start`, released by
+        :meth:`restore` (only the GCS and the bench floor's relay ask for it)."""
 
     def start(self) -> str:
         """FIFO for the thread that made this object (the process's main thread: the
@@ -99,6 +102,7 @@ class Realtime:
         server) and those already running then (numpy's BLAS pool); threads they start
         from now on inherit it. Returns what applies: ``"SCHED_FIFO <p>"``, ``"off"``
         or ``"refused"``. Call it once the setup is done; again, it does nothing."""
+        self.cpu_latency.hold()
         if self.priority <= 0 or self.outcome != "not started":
             return self.outcome
         if not hasattr(os, "sched_setscheduler"):
@@ -132,12 +136,83 @@ class Realtime:
             with contextlib.suppress(OSError):
                 os.sched_setscheduler(tid, policy, param)
         self._changed.clear()
+        self.cpu_latency.release()
+
+
+CPU_DMA_LATENCY = pathlib.Path("/dev/cpu_dma_latency")
+
+
+class CpuLatency:
+    """A PM QoS CPU latency request (``/dev/cpu_dma_latency``) held while the loop runs.
+
+    Why: a woken thread waits for its core to leave its idle state. On this 2-vCPU
+    Firecracker VM (cpuidle driver haltpoll, guest halt polling off) that exit is on
+    the mocap -> setpoint path three times (the GCS's Zenoh thread, its loop, the
+    vehicle's reader); held at 0 (the cores poll when idle), interleaved traced
+    tandem runs went 0.903 -> 0.703 and 0.920 -> 0.737 ms (p50), the Zenoh hop, the
+    wake and the MAVLink hop each shorter (issue 12). cyclictest holds 0 by default;
+    tuned's latency-performance profile asks for 1.
+
+    The request lives as long as the file is open: the kernel drops it on close, so
+    a GCS that dies releases it too. The host keeps the lowest of every holder's
+    values. Refused (no write access: not root; not Linux): one line on stderr, the
+    host's setting, and the process goes on."""
+
+    def __init__(self, us: int, *, prog: str, path: pathlib.Path = CPU_DMA_LATENCY) -> None:
+        self.us, self.prog, self.path = us, prog, path
+        self.outcome = "off" if us < 0 else "not held"
+        self._fd: int | None = None
+
+    def hold(self) -> str:
+        """Write the request and keep the file open. Returns ``"<us> us"``, ``"off"``
+        or ``"refused"``; again, it does nothing."""
+        if self.us < 0 or self._fd is not None or self.outcome == "refused":
+            return self.outcome
+        try:
+            fd = os.open(self.path, os.O_WRONLY | getattr(os, "O_CLOEXEC", 0))
+        except OSError as exc:
+            return self._refused(f"{self.path}: {exc.strerror}")
+        try:
+            # The kernel takes a 32-bit binary value (or an ASCII hex string).
+            os.write(fd, int(self.us).to_bytes(4, sys.byteorder, signed=True))
+        except OSError as exc:
+            os.close(fd)
+            return self._refused(f"writing {self.path}: {exc.strerror}")
+        self._fd = fd
+        self.outcome = f"{self.us} us"
+        return self.outcome
+
+    def _refused(self, why: str) -> str:
+        self.outcome = "refused"
+        print(f"{self.prog}: [realtime] cpu_dma_latency_us = {self.us}: {why}; the host's idle states "
+              "as they are (woken threads may wait longer). Run as root, or set "
+              "[realtime] cpu_dma_latency_us = -1", file=sys.stderr, flush=True)
+        return self.outcome
+
+    def release(self) -> None:
+        """Close the file: the kernel drops the request."""
+        fd, self._fd = self._fd, None
+        if fd is not None:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+            self.outcome = "released"
+
+
+def cpu_latency_limit_us(path: pathlib.Path = CPU_DMA_LATENCY) -> int | None:
+    """The host's CPU latency limit now (the lowest request of every holder; 2000000000
+    when none), or None when it cannot be read. Reading adds no request."""
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(4)
+    except OSError:
+        return None
+    return int.from_bytes(raw, sys.byteorder, signed=True) if len(raw) == 4 else None
 
 
 @contextlib.contextmanager
-def realtime(priority: int, *, prog: str):
+def realtime(priority: int, *, prog: str, cpu_dma_latency_us: int = -1):
     """A :class:`Realtime` for the block, restored when it ends however it ends."""
-    rt = Realtime(priority, prog=prog)
+    rt = Realtime(priority, prog=prog, cpu_dma_latency_us=cpu_dma_latency_us)
     try:
         yield rt
     finally:

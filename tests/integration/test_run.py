@@ -8,7 +8,7 @@ import signal
 import time
 
 import pytest
-from helpers import fifo_allowed, finished_run, processes_mentioning, tandem
+from helpers import cpu_latency_writable, fifo_allowed, finished_run, holds_cpu_latency, processes_mentioning, tandem
 
 from gcs.config import load_config
 from gcs.core.metrics import PAPER_BOUNDS
@@ -93,6 +93,7 @@ def _threads(pid: int) -> list[tuple[str, int, int]]:
 
 
 @pytest.mark.skipif(not fifo_allowed(), reason="this user may not take SCHED_FIFO")
+@pytest.mark.skipif(not cpu_latency_writable(), reason="this user may not write /dev/cpu_dma_latency")
 def test_every_process_of_a_run_and_its_zenoh_threads_take_the_realtime_policy(tmp_path, reaper):
     out = tmp_path / "rt"
     p = tandem("run", "--no-viewer", "--out", str(out))
@@ -100,13 +101,14 @@ def test_every_process_of_a_run_and_its_zenoh_threads_take_the_realtime_policy(t
     _wait_gcs_up(p, out)
     time.sleep(1.0)  # the launcher takes it once every child is up
     want = load_config().realtime.priority
-    seen = {}
+    seen, latency = {}, {}
     for pid in processes_mentioning(str(out)):
         cmd = pathlib.Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
         role = next((r for r in ("vehicles_sim ugv", "vehicles_sim mocap", "vehicles_sim uav", "gcs.cli gcs",
                                  "gcs.cli run") if r in cmd), cmd)
         with contextlib.suppress(ProcessLookupError):
             seen[role] = ((os.sched_getscheduler(pid), os.sched_getparam(pid).sched_priority), _threads(pid))
+            latency[role] = holds_cpu_latency(pid)
     p.send_signal(signal.SIGINT)
     p.communicate(timeout=30)
     fifo = (os.SCHED_FIFO, want)
@@ -121,6 +123,10 @@ def test_every_process_of_a_run_and_its_zenoh_threads_take_the_realtime_policy(t
     start = next(json.loads(line) for line in (out / "events.jsonl").read_text().splitlines()
                  if json.loads(line)["kind"] == "start")
     assert start["scheduling"] == f"SCHED_FIFO {want}"
+    # [realtime] cpu_dma_latency_us: the GCS alone holds the host's request (one is
+    # enough on a host; the kernel keeps the lowest), and says so in its start event.
+    assert {r for r, held in latency.items() if held} == {"gcs.cli gcs"}, latency
+    assert start["cpu_dma_latency"] == f"{load_config().realtime.cpu_dma_latency_us} us"
     time.sleep(0.5)
     assert processes_mentioning(str(out)) == []
 

@@ -108,3 +108,26 @@ def test_the_stacks_scheduling_is_read_from_the_kernel_and_printed():
     doc["stack_scheduling"] = {"SCHED_FIFO 20": 40, "SCHED_OTHER": 9}
     line = next(x for x in format_report(doc).splitlines() if "by policy" in x)
     assert "SCHED_FIFO 20: 40" in line and "SCHED_OTHER: 9" in line
+
+
+def test_the_host_cpu_latency_limit_is_read_from_the_kernel_and_reported():
+    import pytest
+    from helpers import cpu_latency_writable
+
+    from gcs.processes.bench import format_report
+    from gcs.processes.runtime import CPU_DMA_LATENCY, CpuLatency, cpu_latency_limit_us
+
+    doc = _doc(1000.0, 1000.0)
+    doc["host_cpu_latency_us"] = 0
+    line = next(x for x in format_report(doc).splitlines() if "CPU latency limit" in x)
+    assert line.split()[4:6] == ["0", "us"]
+    if not (CPU_DMA_LATENCY.exists() and cpu_latency_writable()):
+        pytest.skip("this user may not read or write /dev/cpu_dma_latency")
+    # Reading adds no request; a held one is the limit at most (the kernel keeps the lowest).
+    held = CpuLatency(11, prog="t")
+    assert held.hold() == "11 us"
+    try:
+        assert cpu_latency_limit_us() <= 11
+    finally:
+        held.release()
+    assert cpu_latency_limit_us() is not None

@@ -11,10 +11,10 @@ import textwrap
 import threading
 
 import pytest
-from helpers import fifo_allowed
+from helpers import cpu_latency_writable, fifo_allowed, holds_cpu_latency
 
 from gcs.config import ConfigError, load_config
-from gcs.processes.runtime import normal_child, normal_scheduling, realtime
+from gcs.processes.runtime import CPU_DMA_LATENCY, cpu_latency_limit_us, normal_child, normal_scheduling, realtime
 
 linux_only = pytest.mark.skipif(not hasattr(os, "sched_setscheduler"), reason="SCHED_FIFO is Linux's")
 
@@ -156,29 +156,34 @@ def test_a_child_spawned_from_a_fifo_thread_starts_normal_with_normal_child():
     assert reset == os.SCHED_OTHER
 
 
-@linux_only
-def test_refused_fifo_warns_once_and_the_process_goes_on():
-    # A child without the right: RLIMIT_RTPRIO 0 and, when we are root, nobody's uid
-    # (root's CAP_SYS_NICE ignores the limit).
-    code = textwrap.dedent("""
-        import os, resource, sys
-        from gcs.processes.runtime import realtime
-        resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
-        if os.geteuid() == 0:
-            os.setgid(65534)
-            os.setuid(65534)
-        with realtime(20, prog="uav uav1") as rt:
-            print(rt.start(), os.sched_getscheduler(0) == os.SCHED_OTHER, flush=True)
-        print("went on", flush=True)
-    """)
+def _unprivileged_child(setup: str, body: str) -> tuple[list[str], str]:
+    """Run ``body`` in a child without the right (``setup`` first, then, when we are
+    root, nobody's uid: root's capabilities ignore limits and file modes), then print
+    "went on". Returns its stdout's words and its one stderr line (asserted one)."""
+    code = ("import os, sys\nfrom gcs.processes.runtime import realtime\n" + textwrap.dedent(setup)
+            + "if os.geteuid() == 0:\n    os.setgid(65534)\n    os.setuid(65534)\n"
+            + textwrap.dedent(body) + "print('went on', flush=True)\n")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
                        cwd=os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
     assert p.returncode == 0, p.stderr
-    assert p.stdout.split() == ["refused", "True", "went", "on"]
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert len(lines) == 1, p.stderr
-    assert lines[0].startswith("uav uav1: [realtime] priority = 20: SCHED_FIFO refused")
-    assert "rtprio" in lines[0] and "priority = 0" in lines[0]
+    return p.stdout.split(), lines[0]
+
+
+@linux_only
+def test_refused_fifo_warns_once_and_the_process_goes_on():
+    # A child without the right: RLIMIT_RTPRIO 0 and, when we are root, nobody's uid.
+    out, line = _unprivileged_child("""
+        import resource
+        resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
+        """, """
+        with realtime(20, prog="uav uav1") as rt:
+            print(rt.start(), os.sched_getscheduler(0) == os.SCHED_OTHER, flush=True)
+        """)
+    assert out == ["refused", "True", "went", "on"]
+    assert line.startswith("uav uav1: [realtime] priority = 20: SCHED_FIFO refused")
+    assert "rtprio" in line and "priority = 0" in line
 
 
 def test_a_priority_at_or_above_the_kernels_interrupt_threads_is_a_config_error():
@@ -189,3 +194,64 @@ def test_a_priority_at_or_above_the_kernels_interrupt_threads_is_a_config_error(
         load_config(None, overrides={"realtime": {"priority": -1}})
     assert e.value.key == "realtime.priority"
     assert load_config(None, overrides={"realtime": {"priority": 0}}).realtime.priority == 0
+
+
+# --- [realtime] cpu_dma_latency_us: the PM QoS request the GCS holds while its loop runs
+
+
+def _other_holders() -> list[int]:
+    """Processes but this one with /dev/cpu_dma_latency open (a parallel test's GCS)."""
+    import pathlib
+
+    out = []
+    for d in pathlib.Path("/proc").iterdir():
+        if d.name.isdigit() and int(d.name) != os.getpid():
+            try:
+                if holds_cpu_latency(int(d.name)):
+                    out.append(int(d.name))
+            except OSError:
+                continue
+    return out
+
+
+@pytest.mark.skipif(not cpu_latency_writable(), reason="this user may not write /dev/cpu_dma_latency")
+def test_cpu_latency_is_held_from_start_to_restore():
+    me = os.getpid()
+    with realtime(0, prog="t", cpu_dma_latency_us=5) as rt:
+        assert not holds_cpu_latency(me) and rt.cpu_latency.outcome == "not held"  # the setup: not yet
+        assert rt.start() == "off"  # no FIFO asked for: the request stands alone
+        assert rt.cpu_latency.outcome == "5 us" and holds_cpu_latency(me)
+        limit, others = cpu_latency_limit_us(), _other_holders()
+        rt.start()  # again: still one request
+        assert sum(1 for fd in os.listdir("/proc/self/fd")
+                   if os.path.realpath(f"/proc/self/fd/{fd}") == str(CPU_DMA_LATENCY)) == 1
+    assert not holds_cpu_latency(me) and rt.cpu_latency.outcome == "released"
+    # The host keeps the lowest request: ours exactly when no one else holds one.
+    assert limit is not None and limit <= 5
+    if not others:
+        assert limit == 5
+
+
+def test_cpu_latency_off_opens_nothing():
+    with realtime(0, prog="t", cpu_dma_latency_us=-1) as rt:
+        rt.start()
+        assert rt.cpu_latency.outcome == "off" and not holds_cpu_latency(os.getpid())
+
+
+@pytest.mark.skipif(not CPU_DMA_LATENCY.exists(), reason="no PM QoS file (not Linux)")
+def test_refused_cpu_latency_warns_once_and_the_process_goes_on():
+    out, line = _unprivileged_child("", """
+        with realtime(0, prog="tandem gcs", cpu_dma_latency_us=0) as rt:
+            print(rt.start(), rt.cpu_latency.outcome, flush=True)
+        """)
+    assert out == ["off", "refused", "went", "on"]
+    assert line.startswith("tandem gcs: [realtime] cpu_dma_latency_us = 0: /dev/cpu_dma_latency: Permission denied")
+    assert "cpu_dma_latency_us = -1" in line
+
+
+def test_a_cpu_latency_below_minus_one_or_over_a_second_is_a_config_error():
+    for bad in (-2, 1_000_001):
+        with pytest.raises(ConfigError) as e:
+            load_config(None, overrides={"realtime": {"cpu_dma_latency_us": bad}})
+        assert e.value.key == "realtime.cpu_dma_latency_us"
+    assert load_config(None).realtime.cpu_dma_latency_us == 0
