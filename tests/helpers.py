@@ -65,6 +65,22 @@ def holds_cpu_latency(pid: int) -> bool:
     return False
 
 
+def other_cpu_latency_holders() -> list[int]:
+    """Processes but this one with /dev/cpu_dma_latency open (a parallel test's GCS)."""
+    import os
+    import pathlib
+
+    out = []
+    for d in pathlib.Path("/proc").iterdir():
+        if d.name.isdigit() and int(d.name) != os.getpid():
+            try:
+                if holds_cpu_latency(int(d.name)):
+                    out.append(int(d.name))
+            except OSError:  # it ended, or is not ours to read
+                continue
+    return out
+
+
 def fifo_allowed() -> bool:
     """Whether this process may take SCHED_FIFO (root, CAP_SYS_NICE or an rtprio limit),
     tried on a throwaway thread: what ``[realtime] priority`` needs."""

@@ -49,7 +49,7 @@ class Realtime(_S):
     PREEMPT_RT kernel: a loop above them can starve the network card it talks through.
     Needs root, CAP_SYS_NICE or an rtprio limit; without, a warning and the normal
     scheduler (:func:`gcs.processes.runtime.realtime`)."""
-    cpu_dma_latency_us: Annotated[int, msgspec.Meta(ge=-1, le=1_000_000)] = 0
+    cpu_dma_latency_us: Annotated[int, msgspec.Meta(ge=-1, le=1_000_000)]
     """The CPU wake-up latency (µs) the GCS asks of the host's idle states while its
     loop runs, through Linux's PM QoS file ``/dev/cpu_dma_latency``, as cyclictest does
     by default and tuned's latency-performance profile: an idle core then stays in a

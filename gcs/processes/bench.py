@@ -20,6 +20,7 @@ import numpy as np
 
 from gcs.config import Config, config_to_dict, load_config
 from gcs import native
+from gcs.processes.runtime import PM_QOS_DEFAULT_US
 
 SCHEMA = "tandem.bench.v1"
 
@@ -206,8 +207,10 @@ def format_report(doc: dict) -> str:
         if sched:
             lines.append(f"{'  stack threads by policy':<32}  " + ", ".join(f"{k}: {n}" for k, n in sched.items()))
         lat = doc.get("host_cpu_latency_us")
-        if lat is not None:
-            lines.append(f"{'  host CPU latency limit':<32}  {lat} us (PM QoS; [realtime] cpu_dma_latency_us, held by the GCS)")
+        if lat is not None:  # None: not readable (root's only by default)
+            said = "no request (the kernel's default)" if lat >= PM_QOS_DEFAULT_US else f"{lat} us"
+            lines.append(f"{'  host CPU latency limit':<32}  {said} (PM QoS; [realtime] cpu_dma_latency_us, "
+                         "held by the GCS)")
         by = doc["mocap_to_setpoint_ms"].get("by_vehicle", {})
         for k, d in by.items():
             lines.append(f"{'mocap_to_setpoint_ms ' + k:<32}{d['p50']:>12.3f}  p50, p99 {d['p99']:.3f} ms ({d['samples']} samples)")

@@ -140,6 +140,8 @@ class Realtime:
 
 
 CPU_DMA_LATENCY = pathlib.Path("/dev/cpu_dma_latency")
+PM_QOS_DEFAULT_US = 2_000_000_000
+"""The limit with no request (the kernel's PM_QOS_CPU_LATENCY_DEFAULT_VALUE)."""
 
 
 class CpuLatency:
@@ -154,8 +156,10 @@ class CpuLatency:
     tuned's latency-performance profile asks for 1.
 
     The request lives as long as the file is open: the kernel drops it on close, so
-    a GCS that dies releases it too. The host keeps the lowest of every holder's
-    values. Refused (no write access: not root; not Linux): one line on stderr, the
+    a GCS that dies releases it too (the fd is not inherited by exec'd children; a
+    bare ``os.fork()`` without exec would share it and keep it alive). The host keeps
+    the lowest of every holder's values. It is this host's: a vehicle's or a
+    router's own computer keeps its own idle states. Refused (no write access: not root; not Linux): one line on stderr, the
     host's setting, and the process goes on."""
 
     def __init__(self, us: int, *, prog: str, path: pathlib.Path = CPU_DMA_LATENCY) -> None:
@@ -164,12 +168,22 @@ class CpuLatency:
         self._fd: int | None = None
 
     def hold(self) -> str:
-        """Write the request and keep the file open. Returns ``"<us> us"``, ``"off"``
-        or ``"refused"``; again, it does nothing."""
-        if self.us < 0 or self._fd is not None or self.outcome == "refused":
+        """Write the request and keep the file open. Returns ``"<us> us"``, ``"off"``,
+        ``"refused"`` or ``"unavailable"`` (no such file); again, it does nothing."""
+        if self.us < 0 or self._fd is not None or self.outcome in ("refused", "unavailable"):
             return self.outcome
         try:
-            fd = os.open(self.path, os.O_WRONLY | getattr(os, "O_CLOEXEC", 0))
+            # Not inherited (os.open's default, PEP 446): a child exec'd by the GCS (the
+            # mocap bridge) must not keep the request alive after the GCS is gone.
+            fd = os.open(self.path, os.O_WRONLY)
+        except FileNotFoundError:
+            # Not Linux, or a container without the device: nothing to ask, nothing a
+            # user can grant. Said once, distinct from a refusal.
+            self.outcome = "unavailable"
+            print(f"{self.prog}: [realtime] cpu_dma_latency_us = {self.us}: {self.path} is not on this host "
+                  "(not Linux, or a container without it); the host's idle states as they are",
+                  file=sys.stderr, flush=True)
+            return self.outcome
         except OSError as exc:
             return self._refused(f"{self.path}: {exc.strerror}")
         try:
@@ -185,8 +199,8 @@ class CpuLatency:
     def _refused(self, why: str) -> str:
         self.outcome = "refused"
         print(f"{self.prog}: [realtime] cpu_dma_latency_us = {self.us}: {why}; the host's idle states "
-              "as they are (woken threads may wait longer). Run as root, or set "
-              "[realtime] cpu_dma_latency_us = -1", file=sys.stderr, flush=True)
+              "as they are (woken threads may wait longer). Give this user write access (a udev rule: "
+              "README, Configuration) or set [realtime] cpu_dma_latency_us = -1", file=sys.stderr, flush=True)
         return self.outcome
 
     def release(self) -> None:
@@ -199,8 +213,10 @@ class CpuLatency:
 
 
 def cpu_latency_limit_us(path: pathlib.Path = CPU_DMA_LATENCY) -> int | None:
-    """The host's CPU latency limit now (the lowest request of every holder; 2000000000
-    when none), or None when it cannot be read. Reading adds no request."""
+    """The host's CPU latency limit now (the lowest request of every holder;
+    :data:`PM_QOS_DEFAULT_US` when none), or None when it cannot be read (root's only by default). Opening the
+    file adds a request at the default value for as long as it is open, which lowers
+    nothing: the read does not move what it reads."""
     try:
         with open(path, "rb") as f:
             raw = f.read(4)

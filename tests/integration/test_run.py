@@ -93,7 +93,6 @@ def _threads(pid: int) -> list[tuple[str, int, int]]:
 
 
 @pytest.mark.skipif(not fifo_allowed(), reason="this user may not take SCHED_FIFO")
-@pytest.mark.skipif(not cpu_latency_writable(), reason="this user may not write /dev/cpu_dma_latency")
 def test_every_process_of_a_run_and_its_zenoh_threads_take_the_realtime_policy(tmp_path, reaper):
     out = tmp_path / "rt"
     p = tandem("run", "--no-viewer", "--out", str(out))
@@ -106,7 +105,7 @@ def test_every_process_of_a_run_and_its_zenoh_threads_take_the_realtime_policy(t
         cmd = pathlib.Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
         role = next((r for r in ("vehicles_sim ugv", "vehicles_sim mocap", "vehicles_sim uav", "gcs.cli gcs",
                                  "gcs.cli run") if r in cmd), cmd)
-        with contextlib.suppress(ProcessLookupError):
+        with contextlib.suppress(OSError):  # ProcessLookupError, FileNotFoundError: it ended meanwhile
             seen[role] = ((os.sched_getscheduler(pid), os.sched_getparam(pid).sched_priority), _threads(pid))
             latency[role] = holds_cpu_latency(pid)
     p.send_signal(signal.SIGINT)
@@ -125,8 +124,12 @@ def test_every_process_of_a_run_and_its_zenoh_threads_take_the_realtime_policy(t
     assert start["scheduling"] == f"SCHED_FIFO {want}"
     # [realtime] cpu_dma_latency_us: the GCS alone holds the host's request (one is
     # enough on a host; the kernel keeps the lowest), and says so in its start event.
-    assert {r for r, held in latency.items() if held} == {"gcs.cli gcs"}, latency
-    assert start["cpu_dma_latency"] == f"{load_config().realtime.cpu_dma_latency_us} us"
+    # An rtprio-only user (limits.conf, no udev rule) checks the refusal instead.
+    if cpu_latency_writable():
+        assert {r for r, held in latency.items() if held} == {"gcs.cli gcs"}, latency
+        assert start["cpu_dma_latency"] == f"{load_config().realtime.cpu_dma_latency_us} us"
+    else:
+        assert not any(latency.values()) and start["cpu_dma_latency"] == "refused", latency
     time.sleep(0.5)
     assert processes_mentioning(str(out)) == []
 

@@ -112,7 +112,7 @@ def test_the_stacks_scheduling_is_read_from_the_kernel_and_printed():
 
 def test_the_host_cpu_latency_limit_is_read_from_the_kernel_and_reported():
     import pytest
-    from helpers import cpu_latency_writable
+    from helpers import cpu_latency_writable, other_cpu_latency_holders
 
     from gcs.processes.bench import format_report
     from gcs.processes.runtime import CPU_DMA_LATENCY, CpuLatency, cpu_latency_limit_us
@@ -121,13 +121,21 @@ def test_the_host_cpu_latency_limit_is_read_from_the_kernel_and_reported():
     doc["host_cpu_latency_us"] = 0
     line = next(x for x in format_report(doc).splitlines() if "CPU latency limit" in x)
     assert line.split()[4:6] == ["0", "us"]
+    doc["host_cpu_latency_us"] = 2_000_000_000
+    line = next(x for x in format_report(doc).splitlines() if "CPU latency limit" in x)
+    assert "no request" in line and "2000000000" not in line
+    doc["host_cpu_latency_us"] = None  # unreadable: no line rather than a wrong one
+    assert not any("CPU latency limit" in x for x in format_report(doc).splitlines())
     if not (CPU_DMA_LATENCY.exists() and cpu_latency_writable()):
         pytest.skip("this user may not read or write /dev/cpu_dma_latency")
-    # Reading adds no request; a held one is the limit at most (the kernel keeps the lowest).
     held = CpuLatency(11, prog="t")
     assert held.hold() == "11 us"
     try:
-        assert cpu_latency_limit_us() <= 11
+        before = other_cpu_latency_holders()
+        during = [cpu_latency_limit_us() for _ in range(3)]  # each read opens the file too
+        others = before + other_cpu_latency_holders()
     finally:
         held.release()
-    assert cpu_latency_limit_us() is not None
+    assert all(v is not None and v <= 11 for v in during)  # the kernel keeps the lowest
+    if not others:
+        assert during == [11, 11, 11]  # exact, and the reads (opened at the default) did not move it

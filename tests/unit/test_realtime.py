@@ -11,7 +11,7 @@ import textwrap
 import threading
 
 import pytest
-from helpers import cpu_latency_writable, fifo_allowed, holds_cpu_latency
+from helpers import cpu_latency_writable, fifo_allowed, holds_cpu_latency, other_cpu_latency_holders
 
 from gcs.config import ConfigError, load_config
 from gcs.processes.runtime import CPU_DMA_LATENCY, cpu_latency_limit_us, normal_child, normal_scheduling, realtime
@@ -161,7 +161,7 @@ def _unprivileged_child(setup: str, body: str) -> tuple[list[str], str]:
     root, nobody's uid: root's capabilities ignore limits and file modes), then print
     "went on". Returns its stdout's words and its one stderr line (asserted one)."""
     code = ("import os, sys\nfrom gcs.processes.runtime import realtime\n" + textwrap.dedent(setup)
-            + "if os.geteuid() == 0:\n    os.setgid(65534)\n    os.setuid(65534)\n"
+            + "if os.geteuid() == 0:\n    os.setgroups([])\n    os.setgid(65534)\n    os.setuid(65534)\n"
             + textwrap.dedent(body) + "print('went on', flush=True)\n")
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60,
                        cwd=os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
@@ -199,21 +199,6 @@ def test_a_priority_at_or_above_the_kernels_interrupt_threads_is_a_config_error(
 # --- [realtime] cpu_dma_latency_us: the PM QoS request the GCS holds while its loop runs
 
 
-def _other_holders() -> list[int]:
-    """Processes but this one with /dev/cpu_dma_latency open (a parallel test's GCS)."""
-    import pathlib
-
-    out = []
-    for d in pathlib.Path("/proc").iterdir():
-        if d.name.isdigit() and int(d.name) != os.getpid():
-            try:
-                if holds_cpu_latency(int(d.name)):
-                    out.append(int(d.name))
-            except OSError:
-                continue
-    return out
-
-
 @pytest.mark.skipif(not cpu_latency_writable(), reason="this user may not write /dev/cpu_dma_latency")
 def test_cpu_latency_is_held_from_start_to_restore():
     me = os.getpid()
@@ -221,7 +206,11 @@ def test_cpu_latency_is_held_from_start_to_restore():
         assert not holds_cpu_latency(me) and rt.cpu_latency.outcome == "not held"  # the setup: not yet
         assert rt.start() == "off"  # no FIFO asked for: the request stands alone
         assert rt.cpu_latency.outcome == "5 us" and holds_cpu_latency(me)
-        limit, others = cpu_latency_limit_us(), _other_holders()
+        # Another test's GCS may hold one meanwhile (xdist): exact only when none did
+        # before the read nor after it.
+        before = other_cpu_latency_holders()
+        limit = cpu_latency_limit_us()
+        others = before + other_cpu_latency_holders()
         rt.start()  # again: still one request
         assert sum(1 for fd in os.listdir("/proc/self/fd")
                    if os.path.realpath(f"/proc/self/fd/{fd}") == str(CPU_DMA_LATENCY)) == 1
@@ -239,6 +228,8 @@ def test_cpu_latency_off_opens_nothing():
 
 
 @pytest.mark.skipif(not CPU_DMA_LATENCY.exists(), reason="no PM QoS file (not Linux)")
+@pytest.mark.skipif(os.geteuid() != 0 and cpu_latency_writable(),
+                    reason="this user may write /dev/cpu_dma_latency (a udev rule) and cannot drop it")
 def test_refused_cpu_latency_warns_once_and_the_process_goes_on():
     out, line = _unprivileged_child("", """
         with realtime(0, prog="tandem gcs", cpu_dma_latency_us=0) as rt:
@@ -255,3 +246,14 @@ def test_a_cpu_latency_below_minus_one_or_over_a_second_is_a_config_error():
             load_config(None, overrides={"realtime": {"cpu_dma_latency_us": bad}})
         assert e.value.key == "realtime.cpu_dma_latency_us"
     assert load_config(None).realtime.cpu_dma_latency_us == 0
+
+
+def test_a_missing_pm_qos_file_is_unavailable_not_refused(tmp_path, capsys):
+    from gcs.processes.runtime import CpuLatency
+
+    c = CpuLatency(0, prog="tandem gcs", path=tmp_path / "cpu_dma_latency")
+    assert c.hold() == "unavailable"
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not on this host" in err[0] and "Run as root" not in err[0]
+    c.release()
+    assert c.outcome == "unavailable"
