@@ -159,7 +159,8 @@ class CpuLatency:
     a GCS that dies releases it too (the fd is not inherited by exec'd children; a
     bare ``os.fork()`` without exec would share it and keep it alive). The host keeps
     the lowest of every holder's values. It is this host's: a vehicle's or a
-    router's own computer keeps its own idle states. Refused (no write access: not root; not Linux): one line on stderr, the
+    router's own computer keeps its own idle states. Refused (no write access) or
+    unavailable (no such file: not Linux, a container): one line on stderr, the
     host's setting, and the process goes on."""
 
     def __init__(self, us: int, *, prog: str, path: pathlib.Path = CPU_DMA_LATENCY) -> None:
@@ -188,7 +189,7 @@ class CpuLatency:
             return self._refused(f"{self.path}: {exc.strerror}")
         try:
             # The kernel takes a 32-bit binary value (or an ASCII hex string).
-            os.write(fd, int(self.us).to_bytes(4, sys.byteorder, signed=True))
+            os.write(fd, self.us.to_bytes(4, sys.byteorder, signed=True))
         except OSError as exc:
             os.close(fd)
             return self._refused(f"writing {self.path}: {exc.strerror}")
@@ -214,9 +215,9 @@ class CpuLatency:
 
 def cpu_latency_limit_us(path: pathlib.Path = CPU_DMA_LATENCY) -> int | None:
     """The host's CPU latency limit now (the lowest request of every holder;
-    :data:`PM_QOS_DEFAULT_US` when none), or None when it cannot be read (root's only by default). Opening the
-    file adds a request at the default value for as long as it is open, which lowers
-    nothing: the read does not move what it reads."""
+    :data:`PM_QOS_DEFAULT_US` when none), or None when it cannot be read (root's only
+    by default). Opening the file adds a request at the default value for as long as
+    it is open, which lowers nothing: the read does not move what it reads."""
     try:
         with open(path, "rb") as f:
             raw = f.read(4)
