@@ -181,6 +181,144 @@ class Subscription(Generic[M]):
         return getattr(self._sub, "last_arrival_ns", 0)
 
 
+class MocapPoses:
+    """Every body's pose (``tandem/<dep>/mocap/*/pose``) for the one loop thread that
+    waits on them: the GCS's. :meth:`wait` blocks in zenoh's own channel (a
+    ``RingChannel``: when the loop falls behind, the oldest pose is dropped, never the
+    sender blocked), with the GIL released, so zenoh's network thread runs no Python for
+    a pose (no callback to take the GIL for and hand it back) and the one thread a pose
+    wakes is the loop itself. Against a callback that stamped, queued and set an event
+    for the loop (its thread then waiting for the GIL the callback held), in two
+    interleaved pairs of traced ``tandem run``s: mocap-to-setpoint p50 0.537 -> 0.475 and
+    0.620 -> 0.556 ms, p99 1.03 -> 0.93 and 1.19 -> 1.11 ms (issue 12).
+
+    Arrival, on our clock: each pose is stamped when the loop takes it. Blocked in
+    :meth:`wait`, that is the moment it arrives; a pose that came while the loop was
+    busy is stamped when the loop next takes (:meth:`take` before each wait), up to one
+    loop iteration late. So a stamp is never before the arrival: a pose never looks
+    older than it is, a late one looks later still.
+
+    A deadline: zenoh's ``recv`` has no timeout, so a thread of ours (asleep until the
+    armed deadline) puts an empty sample, session-local, on ``wake_key``, a key inside
+    the wildcard that no body can have (vehicle names match ``[a-z][a-z0-9_]*``). Anyone
+    who puts there only wakes the loop early, which then finds nothing due.
+
+    Per body: ``received`` and ``malformed`` (a payload that does not decode, or a pose
+    whose ``body`` is not its key's); ``foreign`` counts poses on a key of no body of
+    ours (dropped). A stranger flooding any mocap key pushes our poses out of the ring:
+    on an open network, ``[zenoh.security]`` is what keeps strangers off these keys."""
+
+    def __init__(self, session: zenoh.Session, keys: schemas.Keys, bodies: Sequence[str], *, depth: int) -> None:
+        self._body_of = {keys.mocap_pose(b): b for b in bodies}
+        self._wake_key = keys.mocap_pose(_WAKE_CHUNK)
+        self._expected = schemas.MocapPose.encoding()
+        self._sub = session.declare_subscriber(keys.mocap_pose("*"), zenoh.handlers.RingChannel(depth))
+        self._handler = self._sub.handler
+        self._wake_pub = session.declare_publisher(self._wake_key, express=True,
+                                                   allowed_destination=zenoh.Locality.SESSION_LOCAL)
+        self.received = {b: 0 for b in bodies}
+        self.malformed = {b: 0 for b in bodies}
+        self.foreign = 0
+        self.wakes = 0
+        """Deadlines our timer thread woke the loop for."""
+        self._last_warn = -1e9
+        self._cond = threading.Condition()
+        self._deadline_ns = _NEVER  # armed by wait()
+        self._target_ns = _NEVER  # what the timer thread sleeps toward
+        self._fired_ns = _NEVER
+        self._closed = False
+        self._timer = threading.Thread(target=self._run_timer, name="mocap-deadline", daemon=True)
+        self._timer.start()
+
+    def take(self) -> list[tuple[int, schemas.MocapPose]]:
+        """Every pose waiting now, oldest first, each ``(arrival_ns, pose)``; never blocks."""
+        out: list[tuple[int, schemas.MocapPose]] = []
+        h = self._handler
+        while (sample := h.try_recv()) is not None:
+            self._accept(time.monotonic_ns(), sample, out)
+        return out
+
+    def wait(self, deadline_ns: int) -> list[tuple[int, schemas.MocapPose]]:
+        """Block until a pose arrives or ``deadline_ns`` (monotonic) passes; then
+        :meth:`take`'s list (empty at the deadline). Call :meth:`take` first: this blocks
+        even when poses are waiting."""
+        cond = self._cond
+        with cond:
+            self._deadline_ns = deadline_ns
+            if deadline_ns < self._target_ns:
+                cond.notify()  # the timer sleeps toward a later one: re-arm it
+        sample = self._handler.recv()
+        out: list[tuple[int, schemas.MocapPose]] = []
+        self._accept(time.monotonic_ns(), sample, out)
+        out.extend(self.take())
+        return out
+
+    def _accept(self, arrival_ns: int, sample: zenoh.Sample, out: list) -> None:
+        key = str(sample.key_expr)
+        body = self._body_of.get(key)
+        if body is None:
+            if key != self._wake_key:
+                self.foreign += 1
+            return
+        try:
+            enc = str(sample.encoding)
+            if enc != self._expected:
+                raise ValueError(f"encoding {enc!r}, expected {self._expected!r}")
+            msg = schemas.decode(sample.payload.to_bytes(), schemas.MocapPose)
+            if msg.body != body:
+                raise ValueError(f"body {msg.body!r} on the key of {body!r}")
+        except (msgspec.DecodeError, msgspec.ValidationError, ValueError) as exc:
+            self.malformed[body] += 1
+            now = time.monotonic()
+            if now - self._last_warn >= _WARN_EVERY_S:
+                self._last_warn = now
+                log.warning("dropped malformed pose on %s (%d so far): %s", key, self.malformed[body], exc)
+            return
+        self.received[body] += 1
+        out.append((arrival_ns, msg))
+
+    def _run_timer(self) -> None:
+        cond = self._cond
+        with cond:
+            while not self._closed:
+                d = self._deadline_ns
+                now = time.monotonic_ns()
+                if d == self._fired_ns or d == _NEVER:
+                    self._target_ns = _NEVER
+                    cond.wait()  # until a new deadline is armed (or close)
+                    continue
+                if now < d:
+                    self._target_ns = d
+                    cond.wait((d - now) / 1e9)
+                    continue
+                # Due, and not yet woken for: the loop may be in recv() (if it took a pose
+                # meanwhile, this wake only makes one extra turn of it).
+                self._fired_ns = d
+                self._target_ns = _NEVER
+                self.wakes += 1
+                try:
+                    self._wake_pub.put(b"")
+                except zenoh.ZError:  # the session is closing
+                    return
+
+    def undeclare(self) -> None:
+        """Stop the timer thread, then undeclare (the Bus does this on close)."""
+        with self._cond:
+            self._closed = True
+            self._cond.notify()
+        self._timer.join(timeout=2.0)
+        for e in (self._wake_pub, self._sub):
+            try:
+                e.undeclare()
+            except zenoh.ZError:
+                pass
+
+
+# The key chunk of MocapPoses' wake samples: no vehicle name starts with "_".
+_WAKE_CHUNK = "_wake"
+_NEVER = 1 << 62
+
+
 class Publisher(Generic[M]):
     def __init__(self, pub: zenoh.Publisher, schema: type[M]) -> None:
         self._pub = pub
@@ -335,6 +473,12 @@ class Bus:
         sub = self.session.declare_subscriber(key, zenoh.handlers.Callback(queue, indirect=False))
         self._entities.append(sub)
         return Subscription(key=key, schema=schema, _sub=queue)
+
+    def mocap_poses(self, bodies: Sequence[str], *, depth: int) -> MocapPoses:
+        """Every body's pose, for a loop that blocks on them (:class:`MocapPoses`)."""
+        poses = MocapPoses(self.session, self.keys, bodies, depth=depth)
+        self._entities.append(poses)
+        return poses
 
     def watch_alive(self, key: str | None = None) -> AliveWatch:
         sub = self.session.liveliness().declare_subscriber(

@@ -3,8 +3,8 @@
 Three processes, as the UAV's path in ``tandem run``: a publisher puts a
 :class:`~gcs.adapters.schemas.MocapPose` (msgspec, as the mocap does) at the mocap rate
 on Zenoh over a unixsock-stream endpoint (tandem run's direct endpoint; DATA_HIGH,
-express, as the last body of the mocap's frame); a relay takes it in a Zenoh callback on zenoh's own
-thread (``indirect=False``, as the GCS), wakes its main thread with an Event (as the GCS), decodes it
+express, as the last body of the mocap's frame); a relay takes it as the GCS does (its main
+thread blocked in zenoh's channel: :class:`~gcs.adapters.bus.MocapPoses` itself), decodes it
 and sends a SET_ATTITUDE_TARGET with pymavlink over UDP; a receiver stamps each datagram
 as it reads it (before pymavlink parses it, as the simulated UAV stamps a setpoint). The relay runs with the GCS's GIL switch interval. No controller, no simulated vehicle, no other traffic: what
 this machine's scheduler, Zenoh and loopback cost the path before the GCS computes
@@ -32,6 +32,12 @@ import threading
 import time
 
 _READY = "floor ready"
+
+
+def _keys():
+    from gcs.adapters.schemas import Keys
+
+    return Keys("floor")  # the pose on tandem/floor/mocap/uav1/pose, as the mocap's
 # Fewer frames than this share of those sent (after the first second): a broken chain.
 _MIN_SHARE = 0.9
 
@@ -54,7 +60,7 @@ def _pub(endpoint: str, out: pathlib.Path, seconds: float, rate_hz: float, rt) -
 
     stamps: list[tuple[int, int]] = []
     with _session(connect=endpoint) as s:
-        pub = s.declare_publisher("floor/pose", priority=zenoh.Priority.DATA_HIGH, express=True,
+        pub = s.declare_publisher(_keys().mocap_pose("uav1"), priority=zenoh.Priority.DATA_HIGH, express=True,
                                   congestion_control=zenoh.CongestionControl.DROP)
         enc = zenoh.Encoding(MocapPose.encoding())
         rt.start()  # as the stack's processes: set up, then the loop (and the session's threads) under it
@@ -90,11 +96,9 @@ def _until_stdin_closes() -> threading.Event:
 
 def _relay(endpoint: str, rx_port: int, deadline_ns: int, rt) -> None:
     os.environ.setdefault("MAVLINK20", "1")
-    import zenoh
     from pymavlink.dialects.v20 import common as mavlink2
 
-    from gcs.adapters import schemas
-    from gcs.adapters.schemas import MocapPose
+    from gcs.adapters.bus import MocapPoses
     from gcs.processes.runtime import GIL_SWITCH_INTERVAL_S
 
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
@@ -107,26 +111,19 @@ def _relay(endpoint: str, rx_port: int, deadline_ns: int, rt) -> None:
             sock.sendto(buf, dest)
 
     mav = mavlink2.MAVLink(_Udp(), srcSystem=255, srcComponent=190)
-    queue: list = []
-    wake = threading.Event()
-
-    def on_sample(sample) -> None:  # zenoh's thread: append and wake only, as the GCS
-        queue.append(sample.payload.to_bytes())
-        wake.set()
-
     done = _until_stdin_closes()
     try:
         with _session(listen=endpoint) as s:
-            s.declare_subscriber("floor/pose", zenoh.handlers.Callback(on_sample, indirect=False))
+            poses = MocapPoses(s, _keys(), ["uav1"], depth=16)
             rt.start()
             print(_READY, flush=True)
-            while time.monotonic_ns() < deadline_ns and not done.is_set():
-                wake.wait(0.05)
-                wake.clear()
-                while queue:
-                    p = schemas.decode(queue.pop(0), MocapPose)
-                    mav.send(mavlink2.MAVLink_set_attitude_target_message(
-                        p.seq & 0xFFFFFFFF, 1, 1, 0, list(p.quaternion_wxyz), 0.0, 0.0, 0.0, 0.5))
+            try:
+                while time.monotonic_ns() < deadline_ns and not done.is_set():
+                    for _, p in poses.wait(min(deadline_ns, time.monotonic_ns() + 50_000_000)):
+                        mav.send(mavlink2.MAVLink_set_attitude_target_message(
+                            p.seq & 0xFFFFFFFF, 1, 1, 0, list(p.quaternion_wxyz), 0.0, 0.0, 0.0, 0.5))
+            finally:
+                poses.undeclare()
     finally:
         sock.close()
 

@@ -20,7 +20,7 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 
-from gcs.adapters.bus import Bus, zenoh_settings
+from gcs.adapters.bus import Bus, MocapPoses, zenoh_settings
 from gcs.config import Config
 from gcs.adapters.links.mavlink import MavlinkLink
 from gcs.core.mission import Phase
@@ -147,11 +147,16 @@ class FrameGate:
         deadline = self._last_cycle_ns + self.watchdog_ns
         return deadline if now_ns >= deadline else None
 
-    def timeout_s(self, now_ns: int) -> float:
+    def deadline_ns(self) -> int:
+        """When :meth:`due` next turns due with no more poses: the watchdog, or the
+        partial wait of a frame that has begun."""
         t = self._last_cycle_ns + self.watchdog_ns
         if self._seq is not None and self._seen:
             t = min(t, self._first_ns + self.partial_wait_ns)
-        return max(0.0, (t - now_ns) / 1e9)
+        return t
+
+    def timeout_s(self, now_ns: int) -> float:
+        return max(0.0, (self.deadline_ns() - now_ns) / 1e9)
 
     def take(self, now_ns: int) -> list[MocapPose]:
         out, self._buf = self._buf, []
@@ -193,7 +198,7 @@ class Gcs:
         self._stats_t = -math.inf
         self._loop_stats: dict = {"cycle_us": {"p99": 0.0}, "jitter_us": {"p99": 0.0}}
         self._summary_t = -math.inf
-        self._subs: dict = {}
+        self._poses: MocapPoses | None = None
 
     @property
     def acc(self):
@@ -226,14 +231,12 @@ class Gcs:
                 k = bus.keys
                 ugv = cfg.ugv.name
                 bodies = [ugv, *(f.name for f in cfg.team.followers)]
-                wake = threading.Event()
                 # Every pose is stamped with its arrival on our clock (the estimator judges
-                # freshness and future stamps by it); the mocap trigger also wakes the loop.
-                # A timer-driven GCS once read plain channels, arrival 0: every pose was
-                # "from the future" and rejected.
-                trigger_wake = wake if cfg.rates.gcs_trigger == "mocap" else None
-                poses = {b: bus.subscribe_notify(k.mocap_pose(b), MocapPose, trigger_wake, depth=16) for b in bodies}
-                self._subs = poses
+                # freshness and future stamps by it), and the loop waits on them, on either
+                # trigger (a timer-driven GCS once read plain channels, arrival 0: every pose
+                # was "from the future" and rejected).
+                poses = bus.mocap_poses(bodies, depth=16 * len(bodies))
+                self._poses = poses
                 gate = FrameGate(
                     bodies,
                     partial_wait_ns=_PARTIAL_FRAME_WAIT_NS,
@@ -270,30 +273,31 @@ class Gcs:
                     if cfg.rates.gcs_trigger == "mocap":
                         # Cycle the moment a whole frame is in (latency), or on the
                         # watchdog when frames stop (the failsafes must still run).
+                        got = poses.take()
                         while True:
                             now_ns = time.monotonic_ns()
-                            for sub in poses.values():
-                                for a, p in sub.drain_stamped():
-                                    gate.offer(p, a)
+                            for a, p in got:
+                                gate.offer(p, a)
                             trigger_ns = gate.due(now_ns)
                             if trigger_ns is not None or force.is_set():
                                 break
                             if _pump_one(run_logs):
+                                got = poses.take()
                                 continue  # run.mcap is written here, while no frame is due
-                            wake.wait(gate.timeout_s(now_ns))
-                            wake.clear()
+                            got = poses.wait(gate.deadline_ns())
                         samples = gate.take(now_ns)
                         arrival = {id(p): a for p, a in zip(samples, gate.arrivals)}
                     else:
                         for lg in run_logs:
                             lg.pump(lg.pending)
-                        trigger_ns = loop.wait(force)
-                        samples = []
-                        arrival = {}
-                        for sub in poses.values():
-                            for a, p in sub.drain_stamped():
-                                samples.append(p)
-                                arrival[id(p)] = a
+                        # To the tick, taking each pose as it comes (stamped on arrival).
+                        tick_ns = loop.next_deadline()
+                        got = poses.take()
+                        while time.monotonic_ns() < tick_ns and not force.is_set():
+                            got.extend(poses.wait(tick_ns))
+                        trigger_ns = tick_ns
+                        samples = [p for _, p in got]
+                        arrival = {id(p): a for a, p in got}
                     begin_ns = loop.begin(trigger_ns)
                     now_ns = time.monotonic_ns()
                     t = now_ns / 1e9
@@ -310,9 +314,7 @@ class Gcs:
                             print(f"gcs: {reason}: landing, then exiting (again to force)", flush=True)
                     # --- the cycle
                     pose_samples = []
-                    for p in samples:
-                        if p.body not in poses:
-                            continue
+                    for p in samples:  # only our bodies' (MocapPoses drops the rest)
                         a = arrival.get(id(p), now_ns)
                         self._raw[p.body] = p
                         self._rate[p.body].append(a)
@@ -431,7 +433,8 @@ class Gcs:
         """Malformed and rejected input, per source (metrics.json ``counters``)."""
         st = self.station
         return {
-            "mocap_malformed": {b: sub.malformed for b, sub in self._subs.items()},
+            "mocap_malformed": dict(self._poses.malformed) if self._poses is not None else {},
+            "mocap_foreign": self._poses.foreign if self._poses is not None else 0,
             "mocap_rejected": st.mocap_rejected,
             "mocap_unknown_body": st.mocap_unknown,
             "estimators": {n: dict(e.counters) for n, e in st.estimators.items()},

@@ -323,6 +323,18 @@ class FixedRateLoop(CycleStats):
 
     def wait(self, stop: threading.Event | None = None) -> int:
         """Sleep to the next deadline; returns the deadline (monotonic ns)."""
+        self.next_deadline()
+        delay = (self._next - time.monotonic_ns()) / 1e9
+        if delay > 0:
+            if stop is not None:
+                stop.wait(delay)
+            else:
+                time.sleep(delay)
+        return self._next
+
+    def next_deadline(self) -> int:
+        """Advance to the next deadline and return it (monotonic ns), for a caller that
+        waits on something else until then (:meth:`wait` sleeps)."""
         self._next += self.period_ns
         now = time.monotonic_ns()
         if now > self._next:
@@ -330,12 +342,6 @@ class FixedRateLoop(CycleStats):
             if missed:
                 self.overruns += int(missed)
                 self._next += missed * self.period_ns
-        delay = (self._next - now) / 1e9
-        if delay > 0:
-            if stop is not None:
-                stop.wait(delay)
-            else:
-                time.sleep(delay)
         return self._next
 
     def begin(self, trigger_ns: int | None = None) -> int:
