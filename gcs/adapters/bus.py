@@ -6,7 +6,8 @@ Rules it keeps (ARCHITECTURE.md, and zenoh-python's own advice):
   subscription's with ``try_recv_stamped``) from the owner's loop; nothing calls Zenoh
   from a callback. The notifying subscriptions' callback
   (:class:`_NotifyingQueue`: stamp, append, set an event) runs on zenoh's network
-  thread itself; every other subscription is a ``RingChannel``.
+  thread itself; every other subscription is a ``RingChannel``, the GCS's mocap poses
+  (:class:`MocapPoses`) one that its loop blocks on.
 - Command topics publish with ``Priority.REAL_TIME``, ``express=True`` and
   ``CongestionControl.DROP``; their receivers keep only the newest sample
   (``RingChannel(1)``): a late command is worse than none. DROP needs zenoh's
@@ -188,20 +189,27 @@ class MocapPoses:
     sender blocked), with the GIL released, so zenoh's network thread runs no Python for
     a pose (no callback to take the GIL for and hand it back) and the one thread a pose
     wakes is the loop itself. Against a callback that stamped, queued and set an event
-    for the loop (its thread then waiting for the GIL the callback held), in two
-    interleaved pairs of traced ``tandem run``s: mocap-to-setpoint p50 0.537 -> 0.475 and
-    0.620 -> 0.556 ms, p99 1.03 -> 0.93 and 1.19 -> 1.11 ms (issue 12).
+    for the loop (its thread then waiting for the GIL the callback held), in five
+    interleaved pairs of traced ``tandem run``s: mocap-to-setpoint p50 0.537 / 0.620 /
+    0.563 / 0.520 / 0.701 -> 0.475 / 0.556 / 0.449 / 0.548 / 0.541 ms (issue 12).
 
     Arrival, on our clock: each pose is stamped when the loop takes it. Blocked in
     :meth:`wait`, that is the moment it arrives; a pose that came while the loop was
     busy is stamped when the loop next takes (:meth:`take` before each wait), up to one
-    loop iteration late. So a stamp is never before the arrival: a pose never looks
-    older than it is, a late one looks later still.
+    loop iteration late (a cycle, ~0.3 ms; at most a few ms for the once-a-second
+    statistics or a viewer frame). A stamp is never before the arrival, so no pose
+    passes the estimator's future-stamp check that its true arrival would fail; but a
+    pose taken late looks younger by that much, so its staleness (and a lost mocap) is
+    judged that much later: a few ms against timeouts of hundreds.
 
     A deadline: zenoh's ``recv`` has no timeout, so a thread of ours (asleep until the
     armed deadline) puts an empty sample, session-local, on ``wake_key``, a key inside
     the wildcard that no body can have (vehicle names match ``[a-z][a-z0-9_]*``). Anyone
-    who puts there only wakes the loop early, which then finds nothing due.
+    who puts there only wakes the loop early, which then finds nothing due. A
+    session-local put never reaches zenoh's routing, where the access rules of
+    ``[zenoh.security]`` apply (the GCS may not put poses): under ``tandem run``'s
+    per-run rules the watchdog still cycles (tests/integration/test_faults.py, a frozen
+    mocap). Should the timer thread ever die, :meth:`wait` polls instead of blocking.
 
     Per body: ``received`` and ``malformed`` (a payload that does not decode, or a pose
     whose ``body`` is not its key's); ``foreign`` counts poses on a key of no body of
@@ -227,6 +235,8 @@ class MocapPoses:
         self._target_ns = _NEVER  # what the timer thread sleeps toward
         self._fired_ns = _NEVER
         self._closed = False
+        self._last_put_warn = -1e9
+        self._timer_lost_said = False
         self._timer = threading.Thread(target=self._run_timer, name="mocap-deadline", daemon=True)
         self._timer.start()
 
@@ -239,19 +249,37 @@ class MocapPoses:
         return out
 
     def wait(self, deadline_ns: int) -> list[tuple[int, schemas.MocapPose]]:
-        """Block until a pose arrives or ``deadline_ns`` (monotonic) passes; then
-        :meth:`take`'s list (empty at the deadline). Call :meth:`take` first: this blocks
-        even when poses are waiting."""
+        """Until a pose arrives (at once if one waits) or ``deadline_ns`` (monotonic)
+        passes: :meth:`take`'s list, empty at the deadline or for a wake of no pose.
+
+        The deadline stays armed after a pose ends the wait; the loop's next wait arms
+        its own, normally later (the watchdog's, after a cycle), which the timer then
+        sleeps on toward without being woken. Only an earlier one (a partial frame's
+        1 ms) wakes the timer to re-arm it. A deadline that passes while the loop is
+        busy elsewhere leaves one empty wake in the ring: one extra turn of the loop."""
+        if not self._timer.is_alive():
+            return self._poll_until(deadline_ns)
         cond = self._cond
         with cond:
             self._deadline_ns = deadline_ns
             if deadline_ns < self._target_ns:
-                cond.notify()  # the timer sleeps toward a later one: re-arm it
+                cond.notify()  # the timer sleeps toward a later one (or none): re-arm it
         sample = self._handler.recv()
         out: list[tuple[int, schemas.MocapPose]] = []
         self._accept(time.monotonic_ns(), sample, out)
         out.extend(self.take())
         return out
+
+    def _poll_until(self, deadline_ns: int) -> list[tuple[int, schemas.MocapPose]]:
+        """:meth:`wait` without the timer thread: ``try_recv`` every 0.5 ms."""
+        if not self._timer_lost_said:
+            self._timer_lost_said = True
+            log.error("the mocap deadline timer stopped; polling for poses every 0.5 ms instead")
+        while True:
+            got = self.take()
+            if got or time.monotonic_ns() >= deadline_ns:
+                return got
+            time.sleep(0.0005)
 
     def _accept(self, arrival_ns: int, sample: zenoh.Sample, out: list) -> None:
         key = str(sample.key_expr)
@@ -293,13 +321,20 @@ class MocapPoses:
                     continue
                 # Due, and not yet woken for: the loop may be in recv() (if it took a pose
                 # meanwhile, this wake only makes one extra turn of it).
+                try:
+                    self._wake_pub.put(b"")
+                except Exception as exc:  # never die: a loop blocked in recv() needs us
+                    if self._closed:
+                        return
+                    if time.monotonic() - self._last_put_warn >= _WARN_EVERY_S:
+                        self._last_put_warn = time.monotonic()
+                        log.warning("mocap deadline: the wake put failed (%s); retrying", exc)
+                    self._target_ns = now + _PUT_RETRY_NS
+                    cond.wait(_PUT_RETRY_NS / 1e9)
+                    continue
                 self._fired_ns = d
                 self._target_ns = _NEVER
                 self.wakes += 1
-                try:
-                    self._wake_pub.put(b"")
-                except zenoh.ZError:  # the session is closing
-                    return
 
     def undeclare(self) -> None:
         """Stop the timer thread, then undeclare (the Bus does this on close)."""
@@ -317,6 +352,7 @@ class MocapPoses:
 # The key chunk of MocapPoses' wake samples: no vehicle name starts with "_".
 _WAKE_CHUNK = "_wake"
 _NEVER = 1 << 62
+_PUT_RETRY_NS = 1_000_000
 
 
 class Publisher(Generic[M]):

@@ -38,6 +38,8 @@ def _keys():
     from gcs.adapters.schemas import Keys
 
     return Keys("floor")  # the pose on tandem/floor/mocap/uav1/pose, as the mocap's
+
+
 # Fewer frames than this share of those sent (after the first second): a broken chain.
 _MIN_SHARE = 0.9
 

@@ -154,7 +154,8 @@ def latencies_ms(trace: dict[str, list[list]], *, ugv: str, uavs: list[str]) -> 
 
 def stages_ms(trace: dict[str, list[list]], *, uav: str) -> dict[str, list[float]]:
     """The mocap -> setpoint path of one UAV cut at the GCS's trace points, in ms:
-    ``zenoh`` (mocap publish -> the frame's completing arrival at the GCS), ``wake``
+    ``zenoh`` (mocap publish -> the frame's completing arrival at the GCS: its loop
+    taking the frame's last pose, so the loop's own wake-up is in it), ``wake``
     (-> the cycle's start), ``cycle`` (-> the setpoint sent), ``mavlink`` (-> the UAV's
     receipt). Frames whose cycle sent no setpoint (not flying yet) count in none."""
     pub = {p[1]: p[2] for p in trace.get("mocap", []) if p[0] == "pub"}

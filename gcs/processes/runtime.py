@@ -49,9 +49,9 @@ def install_stop_signals() -> StopRequest:
 GIL_SWITCH_INTERVAL_S = 0.0005
 """The GCS's GIL switch interval for the whole run (``sys.setswitchinterval``), and
 bench_floor's relay's. The loop writes run.mcap between frames and each MAVLink reader
-parses in Python; a mocap sample's Zenoh callback (and then the woken loop) waits for
-the GIL up to this long when one of them holds it, not CPython's default 5 ms. 5
-interleaved tandem-run pairs, 5 ms vs 0.5 ms (issue 12)."""
+parses in Python; the loop, woken by a mocap pose, waits for the GIL up to this long
+when one of them holds it, not CPython's default 5 ms. 5 interleaved tandem-run pairs,
+5 ms vs 0.5 ms (issue 12; measured when a Zenoh callback took each pose)."""
 
 
 _RT_POLICIES = (getattr(os, "SCHED_FIFO", -1), getattr(os, "SCHED_RR", -1))

@@ -165,6 +165,7 @@ def test_optitrack_y_up_natnet_into_the_gcs_fused_poses(write_config, tmp_path, 
     assert "mocap-bridge up: optitrack at 127.0.0.1" in log and "exited with" not in out
     counters = json.loads((run_dir / "metrics.json").read_text())["counters"]
     assert counters["mocap_malformed"] == {"ugv1": 0, "uav1": 0}
+    assert counters["mocap_foreign"] == 0
     assert processes_mentioning(str(tmp_path)) == []
 
 

@@ -138,3 +138,59 @@ def test_closing_the_bus_stops_the_timer_thread():
         gcs.mocap_poses(BODIES, depth=8)
         assert any(t.name == "mocap-deadline" for t in threading.enumerate())
     assert not any(t.name == "mocap-deadline" for t in threading.enumerate())
+
+
+def test_a_deadline_already_past_returns_at_once(buses):
+    _, poses, _, _ = buses
+    t0 = time.monotonic_ns()
+    assert poses.wait(t0 - 5 * MS) == []
+    assert time.monotonic_ns() - t0 < 500 * MS
+
+
+class _FailingPut:
+    """The timer's publisher, failing its first ``n`` puts (a fault we cannot cause
+    through a healthy session)."""
+
+    def __init__(self, real, n: int) -> None:
+        self.real, self.left = real, n
+
+    def put(self, payload) -> None:
+        if self.left > 0:
+            self.left -= 1
+            raise RuntimeError("injected put failure")
+        self.real.put(payload)
+
+    def undeclare(self) -> None:
+        self.real.undeclare()
+
+
+def test_a_failing_wake_put_is_retried_not_fatal(buses):
+    _, poses, _, _ = buses
+    poses._wake_pub = _FailingPut(poses._wake_pub, 3)
+    t0 = time.monotonic_ns()
+    assert poses.wait(t0 + 50 * MS) == []
+    dt = time.monotonic_ns() - t0
+    assert 50 * MS <= dt < 1_000 * MS, dt / MS
+    assert poses._wake_pub.left == 0 and poses.wakes == 1
+    assert poses._timer.is_alive()
+
+
+def test_without_its_timer_thread_wait_polls_to_the_deadline(buses):
+    """Should the timer thread die, a blocked recv() would wait for a pose that may
+    never come (a dead mocap: no watchdog, no failsafe): wait() polls instead."""
+    _, poses, mocap, _ = buses
+    with poses._cond:  # stop the timer thread as close() does, and keep the subscription
+        poses._closed = True
+        poses._cond.notify()
+    poses._timer.join(2.0)
+    poses._closed = False
+    assert not poses._timer.is_alive()
+    t0 = time.monotonic_ns()
+    assert poses.wait(t0 + 80 * MS) == []
+    dt = time.monotonic_ns() - t0
+    assert 80 * MS <= dt < 1_000 * MS, dt / MS
+    pub = mocap.publisher(mocap.keys.mocap_pose("uav1"), MocapPose, express=True)
+    threading.Timer(0.2, pub.put, args=(_pose("uav1", 9),)).start()
+    t0 = time.monotonic_ns()
+    got = poses.wait(t0 + 5_000 * MS)
+    assert [p.seq for _, p in got] == [9] and time.monotonic_ns() - t0 < 2_000 * MS
