@@ -189,9 +189,9 @@ class MocapPoses:
     sender blocked), with the GIL released, so zenoh's network thread runs no Python for
     a pose (no callback to take the GIL for and hand it back) and the one thread a pose
     wakes is the loop itself. Against a callback that stamped, queued and set an event
-    for the loop (its thread then waiting for the GIL the callback held), in five
-    interleaved pairs of traced ``tandem run``s: mocap-to-setpoint p50 0.537 / 0.620 /
-    0.563 / 0.520 / 0.701 -> 0.475 / 0.556 / 0.449 / 0.548 / 0.541 ms (issue 12).
+    for the loop (its thread then waiting for the GIL the callback held), in eight
+    interleaved pairs of traced ``tandem run``s: mocap-to-setpoint p50 0.520-0.701 ->
+    0.448-0.556 ms, lower in seven (issue 12; README "Benchmarks").
 
     Arrival, on our clock: each pose is stamped when the loop takes it. Blocked in
     :meth:`wait`, that is the moment it arrives; a pose that came while the loop was
