@@ -122,6 +122,19 @@ class _NotifyingQueue:
             return None
 
 
+_MALFORMED = (msgspec.DecodeError, msgspec.ValidationError, ValueError)
+"""What :func:`_decode_sample` raises for a sample to drop and count."""
+
+
+def _decode_sample(sample: zenoh.Sample, schema: type[M], expected_encoding: str) -> M:
+    """``sample``'s payload as ``schema``, strictly, or one of :data:`_MALFORMED`
+    (a wrong encoding string is a ValueError)."""
+    enc = str(sample.encoding)
+    if enc != expected_encoding:
+        raise ValueError(f"encoding {enc!r}, expected {expected_encoding!r}")
+    return schemas.decode(sample.payload.to_bytes(), schema)  # type: ignore[return-value]
+
+
 @dataclass
 class Subscription(Generic[M]):
     """Samples of one key expression, decoded into ``schema``; poll with :meth:`drain`."""
@@ -158,11 +171,8 @@ class Subscription(Generic[M]):
                     return out
                 arrival = 0
             try:
-                enc = str(sample.encoding)
-                if enc != expected:
-                    raise ValueError(f"encoding {enc!r}, expected {expected!r}")
-                msg = schemas.decode(sample.payload.to_bytes(), self.schema)  # type: ignore[arg-type]
-            except (msgspec.DecodeError, msgspec.ValidationError, ValueError) as exc:
+                msg = _decode_sample(sample, self.schema, expected)
+            except _MALFORMED as exc:
                 self.malformed += 1
                 now = time.monotonic()
                 if now - self._last_warn >= _WARN_EVERY_S:
@@ -289,13 +299,10 @@ class MocapPoses:
                 self.foreign += 1
             return
         try:
-            enc = str(sample.encoding)
-            if enc != self._expected:
-                raise ValueError(f"encoding {enc!r}, expected {self._expected!r}")
-            msg = schemas.decode(sample.payload.to_bytes(), schemas.MocapPose)
+            msg = _decode_sample(sample, schemas.MocapPose, self._expected)
             if msg.body != body:
                 raise ValueError(f"body {msg.body!r} on the key of {body!r}")
-        except (msgspec.DecodeError, msgspec.ValidationError, ValueError) as exc:
+        except _MALFORMED as exc:
             self.malformed[body] += 1
             now = time.monotonic()
             if now - self._last_warn >= _WARN_EVERY_S:
